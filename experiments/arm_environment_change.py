@@ -1,0 +1,189 @@
+"""The arm adapting to a changed environment (paper 3.1, Figs. 8-11).
+
+``--case goal``: the goal moves after ``--generations-before`` generations; the old
+actions cannot end in the new goal, so the GA must build new ones.
+``--case orbit``: the obstacle's orbit changes; the old actions still reach the goal,
+and only the timing of their use must change (Q-learning alone can do it).
+
+    python -m experiments.arm_environment_change --case goal --seed 0 --out runs/arm-goal-0
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from qdsega.cli import (
+    OneLineParser,
+    fail,
+    float_tuple,
+    non_negative_int,
+    positive_int,
+    versions,
+)
+from qdsega.config import format_description, to_dict
+from qdsega.runner import Run, RunDirError, check_out_dir
+from qdsega.tasks.arm.config import DEFAULT_PRESET, PRESETS, ArmConfig
+from qdsega.tasks.arm.kinematic import ArmKinematicTask
+
+#: The goal after the change: above and left of the orbit, outside the obstacle's sweep
+#: (0.2 .. 0.4 from the orbit's centre) and 0.64 from the old goal, so no action that ends
+#: in the old goal ends here; reachable (0.92 from the base, the arm is 1.5 long).
+DEFAULT_NEW_GOAL = (0.1, 0.9)
+#: The orbit after the change: same centre, radius 0.3 -> 0.2. The obstacle now sweeps
+#: 0.1 .. 0.3 from the goal's centre (before 0.2 .. 0.4), so the arm shapes that reached
+#: the goal still do, but meet the obstacle at other phases: the timing must change.
+DEFAULT_NEW_ORBIT = (0.5, 0.5, 0.2)
+
+
+@dataclass(frozen=True)
+class ArmExperimentConfig:
+    """One run of the arm experiment (the CLI's arguments)."""
+
+    case: Literal["goal", "orbit"]
+    seed: int = 0
+    backend: Literal["minimal"] = "minimal"
+    generations_before: int = 30  # paper: 30 reproductions in the normal environment
+    generations_after: int = 20  # paper: another 20 after the change
+    trials: int = 1000  # paper: 1000 trials per learning dynamics
+    new_goal: tuple[float, float] = DEFAULT_NEW_GOAL
+    new_orbit: tuple[float, float, float] = DEFAULT_NEW_ORBIT
+    preset: str = DEFAULT_PRESET
+
+    @property
+    def n_generations(self) -> int:
+        return self.generations_before + self.generations_after
+
+    def arms(self) -> tuple[ArmConfig, ArmConfig]:
+        """The arm task's configuration before and after the change."""
+        before = PRESETS[self.preset].arm
+        if self.case == "goal":
+            after = dataclasses.replace(before, goal_center=self.new_goal)
+        else:
+            cx, cy, r = self.new_orbit
+            after = dataclasses.replace(before, orbit_center=(cx, cy), orbit_radius=r)
+        return before, after
+
+
+def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
+    """The run of one experiment; raises ValueError on an impossible environment."""
+    if cfg.preset not in PRESETS:
+        raise ValueError(f"unknown preset {cfg.preset!r}; known: {', '.join(PRESETS)}")
+    preset = PRESETS[cfg.preset]
+    qd = dataclasses.replace(preset.qdsega, trials_per_generation=cfg.trials)
+    arm_before, arm_after = cfg.arms()
+    try:
+        task_before = ArmKinematicTask(arm_before)
+    except ValueError as err:
+        raise ValueError(f"the preset's environment: {err}") from None
+    try:
+        task_after = ArmKinematicTask(arm_after)
+    except ValueError as err:
+        flag = "--new-goal" if cfg.case == "goal" else "--new-orbit"
+        raise ValueError(f"{flag}: {err}") from None
+    record = {
+        "experiment": "arm_environment_change",
+        "experiment_config": to_dict(cfg),
+        "preset": {"name": preset.name, "summary": preset.summary, "reasons": preset.reasons},
+        "qdsega": to_dict(qd),
+        "ga": to_dict(preset.ga),
+        "arm_before": to_dict(arm_before),
+        "arm_after": to_dict(arm_after),
+        "seed": cfg.seed,
+        "versions": versions(),
+    }
+    return Run(
+        out=out, record=record,
+        task_for=lambda g: task_before if g <= cfg.generations_before else task_after,
+        phase_for=lambda g: "before" if g <= cfg.generations_before else "after",
+        n_generations=cfg.n_generations, qdsega=qd, ga=preset.ga, seed=cfg.seed,
+        record_at={cfg.generations_before, cfg.n_generations},
+        label=f"arm {cfg.case} seed {cfg.seed}",
+    )
+
+
+def make_figures(out: Path, cfg: ArmExperimentConfig) -> list[Path]:
+    from qdsega import plots
+
+    figures = out / "figures"
+    figures.mkdir(exist_ok=True)
+    rows = plots.load_metrics(out)
+    paths = [plots.plot_gain({f"seed {cfg.seed}": rows}, change_after=cfg.generations_before,
+                             path=figures / "gain.png",
+                             title=f"Arm, {cfg.case} change: gain per generation (Fig. 11)")]
+    records = [out / "episodes" / f"gen{g:03d}.json"
+               for g in (cfg.generations_before, cfg.n_generations)]
+    paths.append(plots.plot_arm_behaviour([r for r in records if r.exists()],
+                                          figures / "behaviour.png"))
+    return paths
+
+
+def parser() -> argparse.ArgumentParser:
+    p = OneLineParser(prog="python -m experiments.arm_environment_change",
+                      description=__doc__.split("\n\n")[0])
+    p.add_argument("--case", choices=("goal", "orbit"), required=True,
+                   help="which change happens after --generations-before")
+    p.add_argument("--backend", choices=("minimal",), default="minimal",
+                   help="minimal = kinematic arm with ideal stepping motors (default)")
+    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="run directory (must be new, "
+                   "or an unfinished run with --resume)")
+    p.add_argument("--generations-before", type=positive_int, default=30)
+    p.add_argument("--generations-after", type=non_negative_int, default=20)
+    p.add_argument("--trials", type=positive_int, default=1000, help="trials per generation")
+    p.add_argument("--new-goal", type=float_tuple(2, "--new-goal"), default=DEFAULT_NEW_GOAL,
+                   metavar="X,Y", help=f"goal after the change (default {DEFAULT_NEW_GOAL})")
+    p.add_argument("--new-orbit", type=float_tuple(3, "--new-orbit"),
+                   default=DEFAULT_NEW_ORBIT, metavar="CX,CY,R",
+                   help=f"obstacle orbit after the change (default {DEFAULT_NEW_ORBIT})")
+    p.add_argument("--preset", choices=tuple(PRESETS), default=DEFAULT_PRESET,
+                   help=f"choices the paper leaves open (default {DEFAULT_PRESET}): " +
+                   "; ".join(f"{k}: {v.summary}" for k, v in PRESETS.items()))
+    p.add_argument("--resume", action="store_true", help="continue an unfinished run in --out")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> ArmExperimentConfig:
+    return ArmExperimentConfig(
+        case=args.case, seed=args.seed, backend=args.backend,
+        generations_before=args.generations_before, generations_after=args.generations_after,
+        trials=args.trials, new_goal=args.new_goal, new_orbit=args.new_orbit,
+        preset=args.preset)
+
+
+def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int:
+    args = parser().parse_args(argv)
+    cfg = config_from_args(args)
+    try:
+        run = build_run(cfg, args.out)
+        check_out_dir(args.out, run.record, args.resume)
+    except (ValueError, RunDirError) as err:
+        fail(str(err), prog=parser().prog)
+    if not args.quiet:
+        print(f"arm experiment, case {cfg.case}, preset {cfg.preset}, seed {cfg.seed}, "
+              f"out {args.out}")
+        reasons = PRESETS[cfg.preset].reasons
+        print(format_description(run.qdsega, reasons, "qdsega"))
+        print(format_description(run.ga, reasons, "ga"))
+        print(format_description(run.task_for(1).config, reasons, "arm"))
+    rows = run.run(resume=args.resume, stop_after=stop_after)
+    if stop_after is not None and len(rows) < cfg.n_generations:
+        return 0
+    make_figures(args.out, cfg)
+    if not args.quiet:
+        b = cfg.generations_before
+        for row in rows:
+            g = int(row["generation"])
+            if g in (b, b + 1, b + 2, b + 5, cfg.n_generations):
+                print(f"  generation {g:3d} ({row['phase']}): gain {float(row['gain']):+.3f}, "
+                      f"actions {row['n_actions']}, success {float(row['success_rate']):.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,73 @@
+"""Shared pieces of the experiment command lines: one-line errors, parsing, versions."""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+from importlib import metadata
+from typing import NoReturn
+
+
+class UsageError(ValueError):
+    """Bad input from the command line: reported in one line, exit status 2."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are a single line on stderr and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        fail(message, prog=self.prog)
+
+
+def fail(message: str, prog: str | None = None) -> NoReturn:
+    print(f"{prog or sys.argv[0]}: error: {message}".replace("\n", " "), file=sys.stderr)
+    raise SystemExit(2)
+
+
+def float_tuple(n: int, name: str):
+    """An argparse type: ``n`` comma-separated floats, e.g. ``0.5,0.5``."""
+
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            values = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be {n} comma-separated numbers, "
+                                             f"got {text!r}") from None
+        if len(values) != n or not all(v == v and abs(v) != float("inf") for v in values):
+            raise argparse.ArgumentTypeError(f"{name} must be {n} comma-separated finite "
+                                             f"numbers, got {text!r}")
+        return values
+
+    return parse
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python and of the packages a result depends on."""
+    out = {"python": platform.python_version(), "machine": platform.machine()}
+    for name in ("qdsega", "numpy", "numba", "mujoco", "dm-control"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out

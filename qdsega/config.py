@@ -1,0 +1,154 @@
+"""Configuration of the QDSEGA algorithm: what the paper fixes and what it leaves open.
+
+Every field is a frozen-dataclass field with a docstring-like ``reason`` in its metadata.
+Numbers the paper gives are used as given (the task configs fill them in); numbers it
+leaves open are set here once, with the reason, and printed with every result
+(``describe``). A *preset* is a named set of the open choices (see ``qdsega.presets``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+CrossoverKind = Literal["one_point", "uniform"]
+
+
+def choice(default: Any, reason: str, *, paper: bool = False) -> Any:
+    """A dataclass field carrying the reason for its value.
+
+    ``paper=True`` marks a number the paper gives; otherwise the paper leaves it open
+    and ``reason`` says why this value was chosen.
+    """
+    return field(default=default, metadata={"reason": reason, "paper": paper})
+
+
+@dataclass(frozen=True)
+class GAConfig:
+    """The simple GA of section 2.9 (selection, crossover, mutation)."""
+
+    population_size: int = choice(200, "paper: 200 individuals (3.1.3, 3.2.3)", paper=True)
+    crossover: CrossoverKind = choice("one_point", "task sets it (arm one-point, legs uniform)")
+    crossover_prob: float = choice(0.5, "task sets it (arm 0.5, legs 0.2)")
+    mutation_prob: float = choice(0.004, "task sets it (arm 0.004, legs 0.001)")
+    duplicate_fitness: Literal["full", "split"] = choice(
+        "full",
+        "how copies of one phenotype enter roulette selection: 'full' = each copy gets its "
+        "phenotype's fitness (2.7: they share one fitness); 'split' = the fitness is divided "
+        "over the copies",
+    )
+    max_lethal_redraws: int = choice(
+        1000,
+        "a lethal child is replaced by a freshly bred one up to this many times, then by a "
+        "copy of a random (viable) parent, so the population keeps its size",
+    )
+
+    def __post_init__(self) -> None:
+        if self.population_size < 2:
+            raise ValueError(f"population_size must be >= 2, got {self.population_size}")
+        if self.crossover not in ("one_point", "uniform"):
+            raise ValueError(f"crossover must be 'one_point' or 'uniform', got {self.crossover!r}")
+        for name in ("crossover_prob", "mutation_prob"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value}")
+        if self.duplicate_fitness not in ("full", "split"):
+            raise ValueError(f"duplicate_fitness must be 'full' or 'split', got "
+                             f"{self.duplicate_fitness!r}")
+
+
+@dataclass(frozen=True)
+class QDSEGAConfig:
+    """Learning dynamics (1) and fitness (2)-(6) of the upper agent."""
+
+    alpha: float = choice(0.5, "paper: learning rate 0.5", paper=True)
+    gamma: float = choice(0.9, "paper: discount rate 0.9", paper=True)
+    trials_per_generation: int = choice(1000, "task sets it (arm 1000, legs 10000)")
+    max_steps_per_trial: int = choice(20, "task sets it: a trial also ends at a step limit")
+    temperature: float = choice(
+        5.0,
+        "Boltzmann temperature, not annealed: rewards are O(100), so T=5 prefers an action "
+        "whose Q is 10 higher by e^2 and still explores (prototype: 3-10 work, 30 fails)",
+    )
+    q_init: float = choice(0.0, "initial Q: 0 = no knowledge; regulates to p in (2)")
+    keep_q: bool = choice(
+        False,
+        "whether Q(s, a) of (state, action) pairs that survive into the next generation keep "
+        "their values (True) or every generation's table starts from q_init (False)",
+    )
+    p: float = choice(0.5, "task sets it: Q' in [p, 1] for Q >= 0 and [0, p) for Q < 0, (2)(3)")
+    k_f: float = choice(
+        10.0,
+        "weight of fit_u in (6): fit_u sums to 1 over ~100 actions, so 10 puts an average "
+        "action's fit_u (~0.1) on the scale of fit_Q's spread",
+    )
+    fitness_weights: Literal["uniform", "ends"] = choice(
+        "uniform",
+        "w_j in (4): 'uniform' w_j = 1/N_s (every prefix mean counts alike); 'ends' w_1 = "
+        "w_Ns = 1/2 (the special and the general action only)",
+    )
+    fitness_states: Literal["all", "visited"] = choice(
+        "all",
+        "the states sorted in (4): 'all' = the whole closed subset (N_s = its size, as "
+        "written); 'visited' = only states visited by the learning so far",
+    )
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.alpha <= 1.0:
+            raise ValueError(f"alpha must be in (0, 1], got {self.alpha}")
+        if not 0.0 <= self.gamma < 1.0:
+            raise ValueError(f"gamma must be in [0, 1), got {self.gamma}")
+        if self.temperature <= 0.0:
+            raise ValueError(f"temperature must be > 0, got {self.temperature}")
+        if not 0.0 < self.p < 1.0:
+            raise ValueError(f"p must be in (0, 1), got {self.p}")
+        if self.k_f < 0.0:
+            raise ValueError(f"k_f must be >= 0 (paper, (6)), got {self.k_f}")
+        if self.trials_per_generation < 1 or self.max_steps_per_trial < 1:
+            raise ValueError("trials_per_generation and max_steps_per_trial must be >= 1")
+        if self.fitness_weights not in ("uniform", "ends"):
+            raise ValueError(f"fitness_weights must be 'uniform' or 'ends', got "
+                             f"{self.fitness_weights!r}")
+        if self.fitness_states not in ("all", "visited"):
+            raise ValueError(f"fitness_states must be 'all' or 'visited', got "
+                             f"{self.fitness_states!r}")
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    """A JSON-ready dict of a (possibly nested) config dataclass."""
+    return dataclasses.asdict(config)
+
+
+def describe(config: Any, prefix: str = "") -> list[tuple[str, Any, str, bool]]:
+    """Rows (name, value, reason, given_by_paper) of every field, nested configs flattened."""
+    rows: list[tuple[str, Any, str, bool]] = []
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        name = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            rows.extend(describe(value, prefix=f"{name}."))
+        else:
+            rows.append((name, value, f.metadata.get("reason", ""), f.metadata.get("paper", False)))
+    return rows
+
+
+def format_description(config: Any, reasons: dict[str, str] | None = None,
+                       section: str = "") -> str:
+    """The configuration as aligned text, one field a line, marked paper/open.
+
+    ``reasons`` (``"section.field" -> reason``, a preset's) override the field's own
+    reason; a reason starting with ``paper:`` marks a number the paper gives.
+    """
+    reasons = reasons or {}
+    rows = describe(config)
+    width = max(len(r[0]) for r in rows)
+    lines = []
+    for name, value, reason, paper in rows:
+        key = f"{section}.{name}" if section else name
+        if key in reasons:
+            reason = reasons[key]
+            paper = reason.startswith("paper:")
+        tag = "paper" if paper else "open "
+        lines.append(f"  [{tag}] {key:<{width + len(section) + 1}} = {value!r:<10}  {reason}")
+    return "\n".join(lines)

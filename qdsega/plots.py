@@ -1,0 +1,84 @@
+"""The paper's figures in spirit: gains (Fig. 11), acquired arm behaviour (Fig. 10)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: never needs a display
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from qdsega.io import read_csv, read_json  # noqa: E402
+from qdsega.runner import METRICS  # noqa: E402
+
+
+def load_metrics(run_dir: Path) -> list[dict[str, str]]:
+    return read_csv(Path(run_dir) / METRICS)
+
+
+def column(rows: list[dict[str, str]], name: str) -> np.ndarray:
+    return np.array([float(r[name]) for r in rows])
+
+
+def plot_gain(runs: dict[str, list[dict[str, str]]], *, change_after: int, path: Path | None,
+              title: str, ax: plt.Axes | None = None, mean: bool = False) -> Path | None:
+    """Gain per generation of several runs (thin) and, with ``mean``, their mean (thick)."""
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(7, 4))
+    curves = []
+    for label, rows in runs.items():
+        g, gain = column(rows, "generation"), column(rows, "gain")
+        curves.append(gain)
+        ax.plot(g, gain, lw=1.0 if mean else 1.6, alpha=0.55 if mean else 1.0, label=label)
+    if mean and curves:
+        n = min(len(c) for c in curves)
+        ax.plot(np.arange(1, n + 1), np.mean([c[:n] for c in curves], axis=0), color="k",
+                lw=2.4, label="mean")
+    ax.axhline(0.0, color="0.6", lw=0.8)
+    ax.axvline(change_after + 0.5, color="tab:red", ls="--", lw=1.0, label="change")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("gain (total reward / total steps)")
+    ax.set_title(title)
+    ax.legend(fontsize=7, ncol=2)
+    if own:
+        fig.tight_layout()
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return Path(path) if path is not None else None
+
+
+def _draw_arm_record(ax: plt.Axes, record: dict) -> None:
+    env = record["arm"]
+    cx, cy = env["orbit_center"]
+    ax.add_patch(plt.Circle((cx, cy), env["orbit_radius"], fill=False, ls=":", color="0.5"))
+    ax.add_patch(plt.Circle(env["goal_center"], env["goal_radius"], color="tab:green",
+                            alpha=0.3, label="goal"))
+    poses = np.array(record["poses_xy"])
+    phases = np.array(record["episode"]["env"])[:, 0]
+    colours = plt.cm.viridis(np.linspace(0, 1, len(poses)))
+    for k, (pose, phase, colour) in enumerate(zip(poses, phases, colours, strict=True)):
+        ax.plot(pose[:, 0], pose[:, 1], "-o", ms=2, lw=2, color=colour, label=f"step {k}")
+        ox, oy = cx + env["orbit_radius"] * np.cos(phase), cy + env["orbit_radius"] * np.sin(phase)
+        ax.add_patch(plt.Circle((ox, oy), env["obstacle_radius"], color=colour, alpha=0.35))
+    ax.set_aspect("equal")
+    ax.set_xlim(-0.6, 1.6)
+    ax.set_ylim(-0.5, 1.4)
+    ax.set_title(f"generation {record['generation']} ({record['phase']}): "
+                 f"{record['episode']['outcome'].lower()}, greedy success "
+                 f"{record['greedy_success_rate']:.0%}", fontsize=9)
+    ax.legend(fontsize=6, loc="lower left")
+
+
+def plot_arm_behaviour(records: list[Path], path: Path) -> Path:
+    """The arm's poses along a greedy episode, the obstacle where each step ended (Fig. 10)."""
+    fig, axes = plt.subplots(1, max(len(records), 1), figsize=(5.5 * max(len(records), 1), 5),
+                             squeeze=False)
+    for ax, rec in zip(axes[0], records, strict=False):
+        _draw_arm_record(ax, read_json(rec))
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)

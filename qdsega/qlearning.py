@@ -1,0 +1,197 @@
+"""The learning dynamics: Q-learning (1) with Boltzmann roulette action choice, compiled.
+
+The trial loop knows no robot. A task supplies three compiled (numba ``njit``) kernels
+that share one ``data`` tuple of arrays and a float ``env`` vector (the continuous part of
+the world the Q-table only sees through the exterior state, e.g. the obstacle's phase or
+the robot's pose):
+
+* ``reset(data, env, rng) -> exterior``: put ``env`` at a trial's start, return its
+  exterior state;
+* ``observe(data, env) -> exterior``: the exterior state of ``env``;
+* ``step(data, s, a, s_next, env, rng) -> (reward, outcome, exterior_next)``: carry out
+  action ``a`` from interior state ``s`` (its target is ``s_next``), update ``env``, and
+  report the reward and an ``Outcome`` code (``qdsega.layered``).
+
+The Q-table is ``q[interior, exterior, action]``. Random numbers come from the one
+``numpy.random.Generator`` of the run, passed in (numba advances its state in place).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from qdsega.layered import Outcome
+
+_CONTINUE = int(Outcome.CONTINUE)
+_STEP_LIMIT = int(Outcome.STEP_LIMIT)
+N_OUTCOMES = len(Outcome)
+
+
+@njit(cache=True)
+def boltzmann_choice(q_row: np.ndarray, temperature: float, rng: np.random.Generator) -> int:
+    """Roulette selection with probabilities proportional to exp(Q(s, a) / T)."""
+    n = q_row.shape[0]
+    top = q_row.max()
+    weights = np.empty(n)
+    total = 0.0
+    for i in range(n):
+        total += np.exp((q_row[i] - top) / temperature)
+        weights[i] = total
+    u = rng.random() * total
+    for i in range(n):
+        if u < weights[i]:
+            return i
+    return n - 1
+
+
+@njit(cache=True)
+def q_update(
+    q: np.ndarray, s: int, e: int, a: int, reward: float, s2: int, e2: int, terminal: bool,
+    alpha: float, gamma: float,
+) -> None:
+    """Equation (1): Q(s,a) <- (1 - alpha) Q(s,a) + alpha (r + gamma max_a' Q(s',a')).
+
+    A terminal step (goal, penalty) has no successor: its target is the reward alone.
+    """
+    target = reward
+    if not terminal:
+        target += gamma * q[s2, e2].max()
+    q[s, e, a] = (1.0 - alpha) * q[s, e, a] + alpha * target
+
+
+@njit  # not cached: numba cannot cache functions that take kernels as arguments
+def _run_trials(
+    step, reset, data, q, visits, uses, outcome_counts, outcome_steps, next_state, initial,
+    n_trials, max_steps, alpha, gamma, temperature, env, rng,
+):
+    total_reward = 0.0
+    total_steps = 0
+    for _ in range(n_trials):
+        e = reset(data, env, rng)
+        s = initial
+        outcome = _STEP_LIMIT
+        steps = 0
+        for _ in range(max_steps):
+            a = boltzmann_choice(q[s, e], temperature, rng)
+            s2 = next_state[a]
+            reward, code, e2 = step(data, s, a, s2, env, rng)
+            terminal = code != _CONTINUE
+            q_update(q, s, e, a, reward, s2, e2, terminal, alpha, gamma)
+            visits[s, e] += 1
+            uses[a] += 1
+            total_reward += reward
+            steps += 1
+            if terminal:
+                outcome = code
+                break
+            s = s2
+            e = e2
+        total_steps += steps
+        outcome_counts[outcome] += 1
+        outcome_steps[outcome] += steps
+    return total_reward, total_steps
+
+
+@dataclass
+class LearningStats:
+    """What one generation's learning trials did."""
+
+    total_reward: float
+    total_steps: int
+    uses: np.ndarray  # (n_actions,) N_u of (5)
+    visits: np.ndarray  # (n_states, n_exterior) visits in this generation
+    outcome_counts: np.ndarray  # (N_OUTCOMES,) trials per Outcome (STEP_LIMIT included)
+    outcome_steps: np.ndarray  # (N_OUTCOMES,) steps of the trials with each outcome
+
+    @property
+    def gain(self) -> float:
+        """The paper's gain: total reward / total steps of the generation (3.1.3)."""
+        return self.total_reward / self.total_steps if self.total_steps else 0.0
+
+    @property
+    def n_trials(self) -> int:
+        return int(self.outcome_counts.sum())
+
+    def rate(self, outcome: Outcome) -> float:
+        return float(self.outcome_counts[outcome]) / max(self.n_trials, 1)
+
+    def mean_steps(self, outcome: Outcome) -> float:
+        n = self.outcome_counts[outcome]
+        return float(self.outcome_steps[outcome]) / n if n else float("nan")
+
+
+def run_trials(
+    kernels: tuple, data: tuple, q: np.ndarray, next_state: np.ndarray, *, initial: int,
+    n_trials: int, max_steps: int, alpha: float, gamma: float, temperature: float,
+    env_size: int, rng: np.random.Generator,
+) -> LearningStats:
+    """Run ``n_trials`` Q-learning trials in place on ``q`` ``(n_states, n_exterior, n_actions)``.
+
+    Every trial starts from interior state ``initial`` and ends at the goal, at a penalty
+    (task or lower agent), or after ``max_steps`` steps.
+    """
+    step, reset, _ = kernels
+    n_states, n_ext, n_actions = q.shape
+    if next_state.shape != (n_actions,):
+        raise ValueError("next_state must have one entry per action")
+    visits = np.zeros((n_states, n_ext), dtype=np.int64)
+    uses = np.zeros(n_actions, dtype=np.int64)
+    counts = np.zeros(N_OUTCOMES, dtype=np.int64)
+    steps = np.zeros(N_OUTCOMES, dtype=np.int64)
+    env = np.zeros(env_size)
+    total_reward, total_steps = _run_trials(
+        step, reset, data, q, visits, uses, counts, steps, next_state, initial, n_trials,
+        max_steps, alpha, gamma, temperature, env, rng,
+    )
+    return LearningStats(float(total_reward), int(total_steps), uses, visits, counts, steps)
+
+
+@njit  # not cached (kernel arguments)
+def _greedy(step, observe, data, q, next_state, initial, max_steps, env, rng, actions, exts,
+            rewards, envs):
+    e = observe(data, env)
+    s = initial
+    envs[0] = env
+    exts[0] = e
+    for k in range(max_steps):
+        a = np.argmax(q[s, e])
+        reward, code, e2 = step(data, s, a, next_state[a], env, rng)
+        actions[k] = a
+        rewards[k] = reward
+        envs[k + 1] = env
+        exts[k + 1] = e2
+        if code != _CONTINUE:
+            return k + 1, code
+        s = next_state[a]
+        e = e2
+    return max_steps, _STEP_LIMIT
+
+
+@dataclass
+class Episode:
+    """A greedy episode: argmax-Q actions from the initial state and a given ``env``."""
+
+    actions: np.ndarray  # (n_steps,) action indices
+    rewards: np.ndarray  # (n_steps,)
+    exterior: np.ndarray  # (n_steps + 1,) exterior state before each step, and at the end
+    env: np.ndarray  # (n_steps + 1, env_size) env before each step, and at the end
+    outcome: Outcome
+
+
+def greedy_episode(
+    kernels: tuple, data: tuple, q: np.ndarray, next_state: np.ndarray, *, initial: int,
+    max_steps: int, env0: np.ndarray, rng: np.random.Generator,
+) -> Episode:
+    """Follow argmax Q (ties: the lowest action index) for at most ``max_steps`` steps."""
+    step, _, observe = kernels
+    env = np.array(env0, dtype=np.float64)
+    actions = np.zeros(max_steps, dtype=np.int64)
+    rewards = np.zeros(max_steps)
+    exts = np.zeros(max_steps + 1, dtype=np.int64)
+    envs = np.zeros((max_steps + 1, env.size))
+    n, code = _greedy(step, observe, data, q, next_state, initial, max_steps, env, rng,
+                      actions, exts, rewards, envs)
+    return Episode(actions[:n], rewards[:n], exts[: n + 1], envs[: n + 1], Outcome(code))

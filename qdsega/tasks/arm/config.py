@@ -1,0 +1,133 @@
+"""Configuration of the 10-link arm task (paper 3.1): the paper's numbers and our choices."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from qdsega.config import GAConfig, QDSEGAConfig, choice
+
+
+@dataclass(frozen=True)
+class ArmConfig:
+    """The arm, its stepping motors, the obstacle, the goal, rewards (paper 3.1.1-3.1.3)."""
+
+    n_links: int = choice(10, "paper: 10-link manipulator", paper=True)
+    link_length: float = choice(0.15, "paper: total length 1.5 over 10 links [m]", paper=True)
+    link_radius: float = choice(
+        0.01, "half-thickness of a link [m]: the MJCF capsule's radius, so both backends "
+        "share one contact geometry")
+    gene_symbols: int = choice(9, "paper: 9 characters per gene", paper=True)
+    gene_min_deg: float = choice(-40.0, "paper: -40..40 deg", paper=True)
+    gene_step_deg: float = choice(10.0, "paper: every 10 deg", paper=True)
+    joint_speed_deg_s: float = choice(
+        60.0, "common constant angular velocity of the stepping motors [deg/s] (prototype: "
+        "30-120 matter little)")
+    obstacle_radius: float = choice(0.1, "paper: obstacle radius 0.1", paper=True)
+    orbit_center: tuple[float, float] = choice((0.5, 0.5), "paper: orbit centre", paper=True)
+    orbit_radius: float = choice(0.3, "paper: orbit radius 0.3", paper=True)
+    obstacle_period_s: float = choice(
+        6.0, "time of one orbit [s]; kept when the orbit changes (constant angular speed); "
+        "one step of the arm (<= 1.33 s) then moves the obstacle <= 80 deg")
+    obstacle_direction: int = choice(1, "+1 counter-clockwise, -1 clockwise")
+    goal_center: tuple[float, float] = choice((0.5, 0.5), "paper: goal centre", paper=True)
+    goal_radius: float = choice(0.1, "paper: goal radius 0.1", paper=True)
+    n_exterior: int = choice(
+        20, "paper: 20 parts; taken as equal angular sectors of the orbit, sector 0 "
+        "starting at +x, by the obstacle's phase when a step ends", paper=True)
+    goal_reward: float = choice(100.0, "paper: +100 at the goal", paper=True)
+    collision_penalty: float = choice(-50.0, "paper: -50 on touching", paper=True)
+    lower_agent_penalty: float = choice(
+        -50.0, "penalty when a lower agent cannot realise its desired angle (the paper "
+        "gives none; the same as touching)")
+    joint_limit_deg: float = choice(
+        40.0, "range of each joint [deg] a lower agent can realise; the gene range, so the "
+        "ideal motors never fail")
+    goal_test: Literal["end", "motion"] = choice(
+        "end", "'end' = the tip is tested where the step ends (the motors stop there); "
+        "'motion' = along the whole motion")
+    touch_tolerance: float = choice(
+        1e-6, "clearance [m] at or below which the obstacle counts as touching: ends the "
+        "conservative advancement of the continuous collision test")
+
+    def __post_init__(self) -> None:
+        if self.n_links < 2 or self.link_length <= 0 or self.link_radius < 0:
+            raise ValueError("the arm needs >= 2 links of positive length")
+        if self.joint_speed_deg_s <= 0 or self.obstacle_period_s <= 0:
+            raise ValueError("joint speed and obstacle period must be > 0")
+        if self.obstacle_direction not in (-1, 1):
+            raise ValueError(f"obstacle_direction must be +1 or -1, got {self.obstacle_direction}")
+        if self.orbit_radius <= 0 or self.obstacle_radius <= 0 or self.goal_radius <= 0:
+            raise ValueError("orbit, obstacle and goal radii must be > 0")
+        if self.goal_test not in ("end", "motion"):
+            raise ValueError(f"goal_test must be 'end' or 'motion', got {self.goal_test!r}")
+
+    @property
+    def arm_length(self) -> float:
+        return self.n_links * self.link_length
+
+    @property
+    def joint_speed(self) -> float:
+        """[rad/s]"""
+        return math.radians(self.joint_speed_deg_s)
+
+    @property
+    def obstacle_speed(self) -> float:
+        """Signed angular speed of the obstacle on its orbit [rad/s]."""
+        return self.obstacle_direction * 2.0 * math.pi / self.obstacle_period_s
+
+
+@dataclass(frozen=True)
+class ArmPreset:
+    """A named set of the choices the paper leaves open, for the arm experiment."""
+
+    name: str
+    summary: str
+    qdsega: QDSEGAConfig
+    ga: GAConfig
+    arm: ArmConfig
+    reasons: dict[str, str]  # "section.field" -> why this preset sets it so
+
+
+_PAPER_REASONS = {
+    "qdsega.trials_per_generation": "paper: 1000 trials per learning dynamics",
+    "qdsega.max_steps_per_trial": "a trial ends after 20 steps: a solution needs 2-5 steps",
+    "qdsega.p": "p = |penalty| / (reward + |penalty|) = 50 / 150: the ratio of reward to "
+                "penalty (2.8.1) carried into Q' (positive half 2/3, negative half 1/3)",
+    "ga.crossover": "paper: one-point crossover",
+    "ga.crossover_prob": "paper: 0.5",
+    "ga.mutation_prob": "paper: 0.004",
+}
+
+PAPER = ArmPreset(
+    name="paper",
+    summary="the literal reading: Q-table rebuilt every generation, goal tested where a step "
+            "ends, every state of the closed subset in (4), copies share one fitness",
+    qdsega=QDSEGAConfig(trials_per_generation=1000, max_steps_per_trial=20, p=1.0 / 3.0),
+    ga=GAConfig(crossover="one_point", crossover_prob=0.5, mutation_prob=0.004),
+    arm=ArmConfig(),
+    reasons=_PAPER_REASONS,
+)
+
+SELECTIVE = ArmPreset(
+    name="selective",
+    summary="stronger selection where the literal reading is nearly flat: only visited "
+            "states enter (4), frequency of use weighs more, the Q-table is kept",
+    qdsega=QDSEGAConfig(trials_per_generation=1000, max_steps_per_trial=20, p=1.0 / 3.0,
+                        k_f=50.0, keep_q=True, fitness_states="visited"),
+    ga=GAConfig(crossover="one_point", crossover_prob=0.5, mutation_prob=0.004),
+    arm=ArmConfig(),
+    reasons={
+        **_PAPER_REASONS,
+        "qdsega.fitness_states": "never-visited states regulate to p for every action and "
+                                 "flatten fit_Q (prototype); only visited ones carry a signal",
+        "qdsega.k_f": "fit_u carries the signal of which actions the learning relies on "
+                      "(prototype: 9/10 seeds learn with k_f = 50, 1/6 with 10)",
+        "qdsega.keep_q": "what a surviving (state, action) pair learned is not thrown away, "
+                         "so the orbit change is met by Q-learning alone (2 dynamics, 3.1)",
+    },
+)
+
+PRESETS: dict[str, ArmPreset] = {p.name: p for p in (PAPER, SELECTIVE)}
+DEFAULT_PRESET = "paper"

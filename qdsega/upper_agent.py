@@ -1,0 +1,85 @@
+"""One cycle of the upper agent's learning process (paper Fig. 4, 2.5-2.9).
+
+population -> action set and closed subset (2.4, 2.7) -> Q-table (kept or new) ->
+Q-learning trials (1) -> fitness (2)-(6) -> the individuals' roulette weights.
+Reproduction (2.9) is ``qdsega.ga.reproduce``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qdsega.config import QDSEGAConfig
+from qdsega.fitness import fitness
+from qdsega.qlearning import LearningStats, run_trials
+from qdsega.subset import ClosedSubset, build_closed_subset, carry_table, match_rows
+from qdsega.tasks.base import Task
+
+
+@dataclass
+class Memory:
+    """What the upper agent carries from one generation to the next (with ``keep_q``)."""
+
+    states: np.ndarray  # (n_states, n_state_dims)
+    actions: np.ndarray  # (n_actions, n_genes)
+    q: np.ndarray  # (n_states, n_exterior, n_actions)
+    visits: np.ndarray  # (n_states, n_exterior) visits summed over the kept generations
+
+
+@dataclass
+class Generation:
+    """The result of one generation's learning."""
+
+    subset: ClosedSubset
+    q: np.ndarray
+    stats: LearningStats
+    visits_total: np.ndarray  # (n_states, n_exterior) visits incl. carried ones
+    fit: np.ndarray  # (n_actions,) fit of (6)
+    fit_q: np.ndarray  # (n_actions,) fit_Q of (4)
+    fit_u: np.ndarray  # (n_actions,) fit_u of (5)
+
+    def memory(self) -> Memory:
+        return Memory(self.subset.states, self.subset.actions, self.q, self.visits_total)
+
+    def individual_fitness(self, duplicate_fitness: str) -> np.ndarray:
+        """Roulette weight of each individual: its phenotype's fitness, whole or split."""
+        f = self.fit[self.subset.action_of_individual]
+        if duplicate_fitness == "split":
+            f = f / self.subset.copies[self.subset.action_of_individual]
+        return f
+
+
+def learn_generation(
+    task: Task,
+    population: np.ndarray,
+    config: QDSEGAConfig,
+    rng: np.random.Generator,
+    memory: Memory | None = None,
+) -> Generation:
+    """Build this generation's exploration space, learn in it, and score its actions."""
+    subset = build_closed_subset(population, task.initial_state, task.reach)
+    shape = (subset.n_states, task.n_exterior, subset.n_actions)
+    if config.keep_q and memory is not None:
+        q = carry_table(memory.states, memory.actions, memory.q, subset.states, subset.actions,
+                        fill=config.q_init)
+        old_visits = np.zeros(shape[:2], dtype=np.int64)
+        new_s, old_s = match_rows(memory.states, subset.states)
+        old_visits[new_s] = memory.visits[old_s]
+    else:
+        q = np.full(shape, config.q_init, dtype=np.float64)
+        old_visits = np.zeros(shape[:2], dtype=np.int64)
+    stats = run_trials(
+        task.kernels(), task.data(subset), q, subset.next_state, initial=0,
+        n_trials=config.trials_per_generation, max_steps=config.max_steps_per_trial,
+        alpha=config.alpha, gamma=config.gamma, temperature=config.temperature,
+        env_size=task.env_size, rng=rng,
+    )
+    visits_total = old_visits + stats.visits
+    mask = None
+    if config.fitness_states == "visited":
+        mask = visits_total.reshape(-1) > 0
+    fit, fq, fu = fitness(q.reshape(-1, subset.n_actions), stats.uses, p=config.p, k_f=config.k_f,
+                          weights=config.fitness_weights, state_mask=mask)
+    return Generation(subset, q, stats, visits_total, fit, fq, fu)

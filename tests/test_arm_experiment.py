@@ -1,0 +1,130 @@
+"""The arm experiment end to end through its CLI: files, determinism, resume, refusals."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments import arm_environment_change as exp
+from qdsega.io import read_csv, read_json, read_npz
+
+SMALL = ["--trials", "60", "--generations-before", "3", "--generations-after", "2", "--quiet"]
+
+
+def run(out: Path, *extra: str, stop_after=None) -> int:
+    return exp.main(["--case", "goal", "--seed", "3", "--out", str(out), *SMALL, *extra],
+                    stop_after=stop_after)
+
+
+def metrics_without_wall(out: Path) -> list[dict]:
+    rows = read_csv(out / "metrics.csv")
+    return [{k: v for k, v in row.items() if k != "wall_s"} for row in rows]
+
+
+def test_small_run_writes_every_output(tmp_path):
+    out = tmp_path / "run"
+    assert run(out) == 0
+    rows = read_csv(out / "metrics.csv")
+    assert [int(r["generation"]) for r in rows] == [1, 2, 3, 4, 5]
+    assert [r["phase"] for r in rows] == ["before"] * 3 + ["after"] * 2
+    for col in ("gain", "n_actions", "n_states", "fitness_max", "fitness_mean", "wall_s",
+                "success_rate", "steps_to_goal"):
+        assert col in rows[0]
+    config = read_json(out / "config.json")
+    assert config["seed"] == 3 and config["qdsega"]["trials_per_generation"] == 60
+    assert config["arm_after"]["goal_center"] == list(exp.DEFAULT_NEW_GOAL)
+    assert "numpy" in config["versions"]
+    ck = read_npz(out / "checkpoint.npz")  # loads with allow_pickle=False
+    assert int(ck["generation"]) == 5 and ck["population"].shape == (200, 10)
+    for name in ("gen003.json", "gen005.json"):
+        assert (out / "episodes" / name).exists()
+    for name in ("gain.png", "behaviour.png"):
+        assert (out / "figures" / name).stat().st_size > 1000
+    assert (out / "summary.json").exists()
+
+
+def test_same_seed_same_metrics(tmp_path):
+    run(tmp_path / "a")
+    run(tmp_path / "b")
+    assert metrics_without_wall(tmp_path / "a") == metrics_without_wall(tmp_path / "b")
+
+
+def test_other_seed_other_metrics(tmp_path):
+    run(tmp_path / "a")
+    exp.main(["--case", "goal", "--seed", "4", "--out", str(tmp_path / "b"), *SMALL])
+    assert metrics_without_wall(tmp_path / "a") != metrics_without_wall(tmp_path / "b")
+
+
+@pytest.mark.parametrize("preset", ["paper", "selective"])
+def test_resume_equals_uninterrupted(tmp_path, preset):
+    run(tmp_path / "whole", "--preset", preset)
+    killed = tmp_path / "killed"
+    run(killed, "--preset", preset, stop_after=2)
+    assert not (killed / "summary.json").exists()
+    # a half-written checkpoint from the killed process must not matter
+    (killed / "checkpoint.npz.tmp").write_bytes(b"garbage")
+    assert run(killed, "--preset", preset, "--resume") == 0
+    assert metrics_without_wall(killed) == metrics_without_wall(tmp_path / "whole")
+    a, b = read_npz(killed / "checkpoint.npz"), read_npz(tmp_path / "whole" / "checkpoint.npz")
+    assert set(a) == set(b)
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_refusals_write_nothing(tmp_path, capsys):
+    out = tmp_path / "run"
+    run(out)
+    before = sorted(p.name for p in out.rglob("*"))
+    with pytest.raises(SystemExit) as err:
+        run(out)  # a finished run is refused
+    assert err.value.code == 2
+    with pytest.raises(SystemExit):
+        run(out, "--resume")  # even with --resume
+    assert sorted(p.name for p in out.rglob("*")) == before
+
+    unfinished = tmp_path / "unfinished"
+    run(unfinished, stop_after=1)
+    with pytest.raises(SystemExit) as err:
+        run(unfinished)  # would overwrite: needs --resume
+    assert err.value.code == 2
+    with pytest.raises(SystemExit) as err:
+        exp.main(["--case", "goal", "--seed", "9", "--out", str(unfinished), *SMALL, "--resume"])
+    assert err.value.code == 2  # another configuration
+    msg = capsys.readouterr().err.strip().splitlines()
+    assert all(line.startswith("python -m experiments.arm_environment_change: error:")
+               for line in msg)
+
+
+@pytest.mark.parametrize("args", [
+    ["--case", "elbow"],
+    ["--case", "goal", "--new-goal", "5,5"],
+    ["--case", "goal", "--new-goal", "0.5"],
+    ["--case", "goal", "--new-goal", "1.5,0.0"],
+    ["--case", "orbit", "--new-orbit", "0.5,0.1,0.1"],
+    ["--case", "goal", "--trials", "0"],
+    ["--case", "goal", "--seed", "-1"],
+    ["--case", "goal", "--preset", "nonsense"],
+])
+def test_bad_arguments_exit_2_in_one_line_and_write_nothing(tmp_path, capsys, args):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as err:
+        exp.main([*args, "--out", str(out)])
+    assert err.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "error:" in lines[0]
+    assert not out.exists()
+
+
+def test_command_line_entry_point(tmp_path):
+    out = tmp_path / "cli"
+    cmd = [sys.executable, "-m", "experiments.arm_environment_change", "--case", "orbit",
+           "--seed", "1", "--out", str(out), "--trials", "30", "--generations-before", "1",
+           "--generations-after", "1"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "generation   2 (after)" in done.stdout
+    bad = subprocess.run(cmd[:-6] + ["--new-orbit", "x,y,z"], capture_output=True, text=True,
+                         timeout=300)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

@@ -1,0 +1,71 @@
+"""Q-learning (1) reaches the known optimal Q of a tiny deterministic MDP."""
+
+import numpy as np
+from numba import njit
+
+from qdsega.layered import Outcome
+from qdsega.qlearning import boltzmann_choice, greedy_episode, run_trials
+
+# States 0 (start), 1, 2; action a leads to state NEXT[a]. From 1, action 1 reaches the
+# goal (+10, terminal); from 0, action 1 is a penalty (-5, terminal); the rest pay 0.
+NEXT = np.array([1, 2, 0])
+REWARD = np.array([[0.0, -5.0, 0.0], [0.0, 10.0, 0.0], [0.0, 0.0, 0.0]])
+CODE = np.array([[0, 2, 0], [0, 1, 0], [0, 0, 0]])
+# Q*: V1 = 10, V0 = 0.9 * 10 = 9; Q*(0,a0) = Q*(1,a0) = 0.9 V1, Q*(.,a2) = 0.9 V0.
+Q_STAR = np.array([[9.0, -5.0, 8.1], [9.0, 10.0, 8.1]])
+
+
+@njit
+def _step(data, s, a, s_next, env, rng):
+    return data[0][s, a], data[1][s, a], 0
+
+
+@njit
+def _reset(data, env, rng):
+    return 0
+
+
+@njit
+def _observe(data, env):
+    return 0
+
+
+KERNELS = (_step, _reset, _observe)
+
+
+def test_q_learning_converges_to_q_star():
+    q = np.zeros((3, 1, 3))
+    rng = np.random.default_rng(0)
+    stats = run_trials(KERNELS, (REWARD, CODE), q, NEXT, initial=0, n_trials=3000, max_steps=30,
+                       alpha=0.5, gamma=0.9, temperature=20.0, env_size=1, rng=rng)
+    np.testing.assert_allclose(q[:2, 0], Q_STAR, atol=1e-6)
+    assert stats.n_trials == 3000
+    assert stats.outcome_counts[Outcome.GOAL] + stats.outcome_counts[Outcome.PENALTY] + \
+        stats.outcome_counts[Outcome.STEP_LIMIT] == 3000
+    assert stats.uses.sum() == stats.total_steps
+
+
+def test_greedy_episode_follows_the_optimum():
+    q = np.concatenate([Q_STAR, np.zeros((1, 3))])[:, None, :]  # (3 states, 1 exterior, 3)
+    ep = greedy_episode(KERNELS, (REWARD, CODE), q, NEXT, initial=0, max_steps=10,
+                        env0=np.zeros(1), rng=np.random.default_rng(0))
+    assert ep.actions.tolist() == [0, 1] and ep.outcome == Outcome.GOAL
+
+
+def test_boltzmann_probabilities():
+    rng = np.random.default_rng(1)
+    row = np.array([0.0, np.log(3.0)])  # T = 1: odds 1 : 3
+    picks = np.array([boltzmann_choice(row, 1.0, rng) for _ in range(20_000)])
+    assert abs(picks.mean() - 0.75) < 4 * np.sqrt(0.75 * 0.25 / 20_000)
+
+
+def test_same_generator_state_gives_the_same_learning():
+    out = []
+    for _ in range(2):
+        q = np.zeros((3, 1, 3))
+        rng = np.random.default_rng(42)
+        run_trials(KERNELS, (REWARD, CODE), q, NEXT, initial=0, n_trials=50, max_steps=5,
+                   alpha=0.5, gamma=0.9, temperature=3.0, env_size=1, rng=rng)
+        out.append((q, rng.random()))
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    assert out[0][1] == out[1][1]  # numba advanced the caller's generator identically

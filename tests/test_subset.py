@@ -1,0 +1,43 @@
+"""Action set and closed subset (2.4, 2.7), and carrying the Q-table over."""
+
+import numpy as np
+
+from qdsega.subset import build_closed_subset, carry_table
+
+
+def test_duplicates_merge_and_the_subset_is_closed():
+    population = np.array([[1, 2], [0, 0], [1, 2], [3, 3], [1, 2]])
+    initial = np.array([0, 0])
+    subset = build_closed_subset(population, initial, lambda a: a)
+    assert subset.n_actions == 3  # [0,0], [1,2], [3,3]
+    np.testing.assert_array_equal(subset.copies, [1, 3, 1])
+    np.testing.assert_array_equal(subset.actions[subset.action_of_individual], population)
+    # the initial state is row 0 and also the target of action [0, 0]: not duplicated
+    np.testing.assert_array_equal(subset.states[0], initial)
+    assert subset.n_states == 3
+    np.testing.assert_array_equal(subset.states[subset.next_state], subset.actions)
+
+
+def test_reached_state_may_differ_from_the_phenotype():
+    population = np.array([[1, 2], [2, 2]])
+
+    def frozen_first(actions):  # the first actuator is broken and stays at 0
+        out = actions.copy()
+        out[:, 0] = 0
+        return out
+
+    subset = build_closed_subset(population, np.array([0, 0]), frozen_first)
+    assert subset.n_actions == 2 and subset.n_states == 2
+    np.testing.assert_array_equal(subset.states[subset.next_state], [[0, 2], [0, 2]])
+
+
+def test_carry_table_keeps_only_surviving_pairs():
+    old_states = np.array([[0], [1], [2]])
+    old_actions = np.array([[1], [2]])
+    old = np.arange(3 * 2 * 2, dtype=float).reshape(3, 2, 2)
+    new_states = np.array([[0], [2], [5]])
+    new_actions = np.array([[2], [7]])
+    out = carry_table(old_states, old_actions, old, new_states, new_actions, fill=-1.0)
+    np.testing.assert_array_equal(out[0, :, 0], old[0, :, 1])
+    np.testing.assert_array_equal(out[1, :, 0], old[2, :, 1])
+    assert np.all(out[2] == -1.0) and np.all(out[:, :, 1] == -1.0)
