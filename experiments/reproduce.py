@@ -16,7 +16,6 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-import numpy as np
 from tqdm import tqdm
 
 from experiments import arm_environment_change as arm
@@ -111,14 +110,18 @@ def _markdown(rows: list[dict], marks: tuple[int, ...]) -> str:
                  *[f"{r[f'gain_{g}']:+.2f}" for g in marks],
                  str(r["first_positive_before"]), str(r["first_positive_after"])]
         lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
     for preset in dict.fromkeys(r["preset"] for r in rows):
         for case in ARM_CASES:
             sel = [r for r in rows if r["preset"] == preset and r["case"] == case]
-            g31 = np.array([r[f"gain_{marks[1]}"] for r in sel])
-            lines.append(f"\n{preset}/{case}: generation {marks[1]} gain > 0 in "
-                         f"{int((g31 > 0).sum())}/{len(sel)} seeds; gain > 0 again after the "
-                         f"change in {sum(1 for r in sel if r['first_positive_after'] != '')}"
-                         f"/{len(sel)}")
+            learned = [r for r in sel if r[f"gain_{marks[0]}"] > 0]
+            stays = sum(1 for r in learned if r[f"gain_{marks[1]}"] > 0)
+            again = [r["first_positive_after"] for r in learned if r["first_positive_after"] != ""]
+            lines.append(f"- {preset}/{case}: learned the normal task (gain > 0 at generation "
+                         f"{marks[0]}) in {len(learned)}/{len(sel)} seeds; of those, gain > 0 at "
+                         f"generation {marks[1]} in {stays}/{len(learned)}, and gain > 0 again "
+                         f"after the change in {len(again)}/{len(learned)} (first at "
+                         f"{', '.join(map(str, again)) or '-'})")
     return "\n".join(lines) + "\n"
 
 

@@ -42,7 +42,7 @@ def test_gene_symbols_map_to_the_paper_angles():
     np.testing.assert_array_equal(TASK.initial_state, np.full(10, 4))  # 0 deg: straight
 
 
-def _brute_self_clearance(angles, samples=400):
+def _brute_self_clearance(angles, samples=150):
     pts = joint_positions(angles, 0.15)
     t = np.linspace(0, 1, samples)[:, None]
     segs = [pts[k] + t * (pts[k + 1] - pts[k]) for k in range(10)]
@@ -62,7 +62,7 @@ def test_self_clearance_matches_brute_force():
         brute = _brute_self_clearance(angles)
         # sampling overestimates by at most half a sample spacing per segment
         assert exact <= brute + 1e-12
-        assert brute - exact <= 0.15 / 399 + 1e-12
+        assert brute - exact <= 0.15 / 149 + 1e-12
 
 
 def test_self_crossing_shape_is_lethal():

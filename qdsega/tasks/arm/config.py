@@ -112,14 +112,18 @@ PAPER = ArmPreset(
 
 SELECTIVE = ArmPreset(
     name="selective",
-    summary="stronger selection where the literal reading is nearly flat: only visited "
-            "states enter (4), frequency of use weighs more, the Q-table is kept",
+    summary="stronger selection where the literal reading is nearly flat (only visited "
+            "states enter (4), frequency of use weighs more, the Q-table is kept) and the goal "
+            "counts when the tip passes through it",
     qdsega=QDSEGAConfig(trials_per_generation=1000, max_steps_per_trial=20, p=1.0 / 3.0,
                         k_f=50.0, keep_q=True, fitness_states="visited"),
     ga=GAConfig(crossover="one_point", crossover_prob=0.5, mutation_prob=0.004),
-    arm=ArmConfig(),
+    arm=ArmConfig(goal_test="motion"),
     reasons={
         **_PAPER_REASONS,
+        "arm.goal_test": "'the top of the manipulator reaches the goal region' read as: at any "
+                         "moment of the motion; gives the GA a far larger target to find "
+                         "(prototype: recovery after the goal change became immediate)",
         "qdsega.fitness_states": "never-visited states regulate to p for every action and "
                                  "flatten fit_Q (prototype); only visited ones carry a signal",
         "qdsega.k_f": "fit_u carries the signal of which actions the learning relies on "

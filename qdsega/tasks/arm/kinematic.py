@@ -357,12 +357,19 @@ class ArmKinematicTask(Task):
         episodes = self.greedy_episodes(subset, q)
         # the figure shows the first successful start, else the first one
         chosen = next((e for e in episodes if e.outcome == Outcome.GOAL), episodes[0])
-        poses = [subset.states[0]] + [subset.states[subset.next_state[a]] for a in chosen.actions]
+        path = [0] + [int(subset.next_state[a]) for a in chosen.actions]
+        poses = [self.angles(subset.states[i]) for i in path]
+        if chosen.outcome != Outcome.STEP_LIMIT and len(path) > 1:
+            # the last step ended early (goal reached on the way, or a touch): draw the arm
+            # where it was at that moment, not at the target it never reached
+            q0, q1 = poses[-2], poses[-1]
+            _, t_end, _ = move(q0, q1, chosen.env[-2, 0], self._params)
+            poses[-1] = np.empty_like(q0)
+            pose_at(q0, q1, self.config.joint_speed, t_end, poses[-1])
         return {
             "episode": episode_summary(chosen),
-            "poses_genes": np.array(poses).tolist(),
-            "poses_xy": [joint_positions(self.angles(g), self.config.link_length).tolist()
-                         for g in poses],
+            "poses_genes": subset.states[path].tolist(),
+            "poses_xy": [joint_positions(q, self.config.link_length).tolist() for q in poses],
             "greedy_success_rate": float(np.mean([e.outcome == Outcome.GOAL for e in episodes])),
             "arm": {"orbit_center": list(self.config.orbit_center),
                     "orbit_radius": self.config.orbit_radius,
