@@ -2,10 +2,12 @@
 
     python -m experiments.reproduce --out runs/reproduce
 
-Runs the arm experiment (both cases) for every seed and preset (each run in its own
-directory, resumed if unfinished, skipped if finished), then draws Fig. 11 (the gain of
-every seed and their mean, per case and preset) and writes ``arm_summary.csv`` /
-``arm_summary.md``: the gain at the generations the paper discusses, per seed.
+Runs the arm experiment (both cases) and the leg-failure experiment for every seed and
+preset (each run in its own directory, resumed if unfinished, skipped if finished), then
+draws Fig. 11 (the gain of every seed and their mean, per case and preset) and the legged
+robot's distance per step, and writes ``arm_summary.*`` (the gain at the generations the
+paper discusses) and ``legged_summary.*`` (distance / optimum at generations 100, 101,
+200, drift, tumbling, and how often legs 2 and 8 drive), per seed.
 """
 
 from __future__ import annotations
@@ -16,13 +18,17 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from experiments import arm_environment_change as arm
+from experiments import legged_leg_failure as legged
 from qdsega.cli import OneLineParser, fail
-from qdsega.io import read_csv, write_csv
+from qdsega.io import read_csv, read_json, write_csv
 from qdsega.runner import CONFIG, SUMMARY
 from qdsega.tasks.arm.config import PRESETS as ARM_PRESETS
+from qdsega.tasks.legged.config import PRESETS as LEGGED_PRESETS
+from qdsega.tasks.legged.minimal import leg_transition_counts
 
 ARM_CASES = ("goal", "orbit")
 
@@ -41,9 +47,19 @@ def _seeds(text: str) -> list[int]:
     return seeds
 
 
+EXPERIMENTS = ("arm", "legged")
+
+
+def _experiments(text: str) -> list[str]:
+    names = [v for v in text.split(",") if v]
+    if not names or any(n not in EXPERIMENTS for n in names):
+        raise argparse.ArgumentTypeError(f"experiments are {', '.join(EXPERIMENTS)}; got {text!r}")
+    return names
+
+
 def _presets(text: str) -> list[str]:
     names = [v for v in text.split(",") if v]
-    unknown = [n for n in names if n not in ARM_PRESETS]
+    unknown = [n for n in names if n not in ARM_PRESETS or n not in LEGGED_PRESETS]
     if unknown or not names:
         raise argparse.ArgumentTypeError(f"unknown preset(s) {unknown}; known: "
                                          f"{', '.join(ARM_PRESETS)}")
@@ -54,16 +70,68 @@ def arm_run_dir(out: Path, preset: str, case: str, seed: int) -> Path:
     return out / "arm" / preset / case / f"seed{seed}"
 
 
-def _run_arm(job: tuple[Path, str, str, int, int]) -> Path:
-    run_dir, preset, case, seed, trials = job
+def legged_run_dir(out: Path, preset: str, seed: int) -> Path:
+    return out / "legged" / preset / f"seed{seed}"
+
+
+def _run(job: tuple[str, Path, list[str]]) -> Path:
+    """One experiment run; finished ones are skipped, unfinished ones resumed."""
+    experiment, run_dir, argv = job
     if (run_dir / SUMMARY).exists():
         return run_dir
-    argv = ["--case", case, "--seed", str(seed), "--preset", preset, "--out", str(run_dir),
-            "--trials", str(trials), "--quiet"]
+    argv = [*argv, "--out", str(run_dir), "--quiet"]
     if (run_dir / CONFIG).exists():
         argv.append("--resume")
-    arm.main(argv)
+    (arm if experiment == "arm" else legged).main(argv)
     return run_dir
+
+
+def summarise_legged(out: Path, presets: list[str], seeds: list[int], before: int,
+                     total: int) -> list[dict]:
+    """Per seed: distance / optimum at 100, 101, 200; drift; tumbling; legs 2 and 8."""
+    from qdsega import plots
+
+    rows = []
+    for preset in presets:
+        runs = {}
+        for seed in seeds:
+            run_dir = legged_run_dir(out, preset, seed)
+            metrics = read_csv(run_dir / "metrics.csv")
+            runs[f"seed {seed}"] = metrics
+            by_gen = {int(r["generation"]): r for r in metrics}
+
+            def ratio(g, by_gen=by_gen):
+                r = by_gen[g]
+                return float(r["distance_per_step"]) / float(r["optimal_distance_per_step"])
+
+            states = read_json(run_dir / "episodes" / f"gen{total:03d}.json")["leg_states"]
+            drives = leg_transition_counts(states, 1, 2)
+            returns = leg_transition_counts(states, 2, 1)
+            broken = set(read_json(run_dir / "config.json")["experiment_config"]["broken_legs"])
+            others = [int(drives[leg - 1]) for leg in range(1, 13)
+                      if leg not in broken and leg not in (2, 8)]
+            rows.append({
+                "preset": preset, "seed": seed,
+                f"ratio_{before}": ratio(before), f"ratio_{before + 1}": ratio(before + 1),
+                f"ratio_{total}": ratio(total),
+                f"lateral_per_step_{total}": float(by_gen[total]["lateral_per_step"]),
+                f"tumble_rate_{total}": float(by_gen[total]["tumble_rate"]),
+                "drives_leg2": int(drives[1]), "drives_leg8": int(drives[7]),
+                "drives_other_working_mean": float(np.mean(others)) if others else float("nan"),
+                "ground_returns_total": int(returns.sum()),
+            })
+        plots.plot_distance(runs, change_after=before, path=out / f"legged_distance_{preset}.png",
+                            mean=True, title=f"Legged robot, preset {preset}: greedy distance "
+                                             "per step")
+    write_csv(out / "legged_summary.csv", rows)
+    if rows:
+        head = list(rows[0])
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for r in rows:
+            lines.append("| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v)
+                                           for v in r.values()) + " |")
+        (out / "legged_summary.md").write_text("\n".join(lines) + "\n")
+    return rows
 
 
 def summarise_arm(out: Path, presets: list[str], seeds: list[int], before: int) -> list[dict]:
@@ -131,28 +199,43 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=_seeds, default=list(range(5)), help="e.g. 0-4 (default)")
     p.add_argument("--presets", type=_presets, default=list(ARM_PRESETS),
                    help=f"comma-separated (default {','.join(ARM_PRESETS)})")
-    p.add_argument("--trials", type=int, default=1000, help="arm trials per generation")
+    p.add_argument("--experiments", type=_experiments, default=list(EXPERIMENTS),
+                   help=f"comma-separated (default {','.join(EXPERIMENTS)})")
+    p.add_argument("--trials", type=int, default=None,
+                   help="trials per generation (default: the paper's, 1000 arm, 10000 legged)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs in parallel")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    if args.trials < 1 or args.jobs < 1:
+    if (args.trials is not None and args.trials < 1) or args.jobs < 1:
         fail("--trials and --jobs must be >= 1", prog=parser().prog)
     if args.out.exists() and not args.out.is_dir():
         fail(f"--out {args.out} is not a directory", prog=parser().prog)
     args.out.mkdir(parents=True, exist_ok=True)
-    jobs = [(arm_run_dir(args.out, preset, case, seed), preset, case, seed, args.trials)
-            for preset in args.presets for case in ARM_CASES for seed in args.seeds]
+    trials = [] if args.trials is None else ["--trials", str(args.trials)]
+    jobs = []
+    if "legged" in args.experiments:  # the long runs first, so the pool stays busy
+        jobs += [("legged", legged_run_dir(args.out, preset, seed),
+                  ["--seed", str(seed), "--preset", preset, *trials])
+                 for preset in args.presets for seed in args.seeds]
+    if "arm" in args.experiments:
+        jobs += [("arm", arm_run_dir(args.out, preset, case, seed),
+                  ["--case", case, "--seed", str(seed), "--preset", preset, *trials])
+                 for preset in args.presets for case in ARM_CASES for seed in args.seeds]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(_run_arm, job) for job in jobs]
-        for f in tqdm(as_completed(futures), total=len(futures), desc="arm runs",
+        futures = [pool.submit(_run, job) for job in jobs]
+        for f in tqdm(as_completed(futures), total=len(futures), desc="runs",
                       disable=not sys.stderr.isatty()):
             f.result()
-    summarise_arm(args.out, args.presets, args.seeds, before=30)
-    print((args.out / "arm_summary.md").read_text())
-    print(f"figures: {', '.join(str(args.out / f'arm_gain_{p}.png') for p in args.presets)}")
+    if "arm" in args.experiments:
+        summarise_arm(args.out, args.presets, args.seeds, before=30)
+        print((args.out / "arm_summary.md").read_text())
+    if "legged" in args.experiments:
+        summarise_legged(args.out, args.presets, args.seeds, before=100, total=200)
+        print((args.out / "legged_summary.md").read_text())
+    print(f"figures and tables in {args.out}")
     return 0
 
 

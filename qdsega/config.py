@@ -77,6 +77,12 @@ class QDSEGAConfig:
         "whether Q(s, a) of (state, action) pairs that survive into the next generation keep "
         "their values (True) or every generation's table starts from q_init (False)",
     )
+    new_action_q: Literal["q_init", "state_max"] = choice(
+        "q_init",
+        "with keep_q, the Q of an action new to the table: 'q_init', or 'state_max' = the best "
+        "kept value of the state (optimism: under a learned table a new action at q_init is "
+        "almost never chosen by the Boltzmann roulette, so the GA could never judge it)",
+    )
     p: float = choice(0.5, "task sets it: Q' in [p, 1] for Q >= 0 and [0, p) for Q < 0, (2)(3)")
     k_f: float = choice(
         10.0,
@@ -110,6 +116,9 @@ class QDSEGAConfig:
         if self.fitness_weights not in ("uniform", "ends"):
             raise ValueError(f"fitness_weights must be 'uniform' or 'ends', got "
                              f"{self.fitness_weights!r}")
+        if self.new_action_q not in ("q_init", "state_max"):
+            raise ValueError(f"new_action_q must be 'q_init' or 'state_max', got "
+                             f"{self.new_action_q!r}")
         if self.fitness_states not in ("all", "visited"):
             raise ValueError(f"fitness_states must be 'all' or 'visited', got "
                              f"{self.fitness_states!r}")

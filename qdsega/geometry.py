@@ -56,3 +56,70 @@ def segment_segment_distance(ax: float, ay: float, bx: float, by: float, cx: flo
                point_segment_distance(bx, by, cx, cy, dx, dy),
                point_segment_distance(cx, cy, ax, ay, bx, by),
                point_segment_distance(dx, dy, ax, ay, bx, by))
+
+
+@njit(cache=True)
+def convex_hull(xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Indices of the convex hull's vertices, counter-clockwise (Andrew's monotone chain).
+
+    Collinear points on an edge are left out; fewer than 3 indices means a degenerate hull.
+    """
+    n = xs.shape[0]
+    order = np.arange(n)
+    # lexicographic order on (x, y) by insertion sort: n is small (feet of one robot)
+    for i in range(1, n):
+        j = i
+        while j > 0:
+            a = order[j - 1]
+            b = order[j]
+            if xs[a] > xs[b] or (xs[a] == xs[b] and ys[a] > ys[b]):
+                order[j - 1] = b
+                order[j] = a
+                j -= 1
+            else:
+                break
+    hull = np.empty(2 * n + 1, dtype=np.int64)
+    k = 0
+    for idx in range(n):  # lower hull
+        i = order[idx]
+        while k >= 2 and _orient(xs[hull[k - 2]], ys[hull[k - 2]], xs[hull[k - 1]],
+                                 ys[hull[k - 1]], xs[i], ys[i]) <= 0.0:
+            k -= 1
+        hull[k] = i
+        k += 1
+    lower = k + 1
+    for idx in range(n - 2, -1, -1):  # upper hull
+        i = order[idx]
+        while k >= lower and _orient(xs[hull[k - 2]], ys[hull[k - 2]], xs[hull[k - 1]],
+                                     ys[hull[k - 1]], xs[i], ys[i]) <= 0.0:
+            k -= 1
+        hull[k] = i
+        k += 1
+    if n == 1:
+        return hull[:1]
+    return hull[: k - 1]
+
+
+@njit(cache=True)
+def inside_convex_hull(xs: np.ndarray, ys: np.ndarray, px: float, py: float,
+                       margin: float) -> bool:
+    """Whether p lies inside the convex hull of the points, at least ``margin`` from its edges.
+
+    A hull of fewer than 3 vertices (no point, one, two, or all collinear) holds nothing.
+    """
+    if xs.shape[0] < 3:
+        return False
+    hull = convex_hull(xs, ys)
+    m = hull.shape[0]
+    if m < 3:
+        return False
+    for e in range(m):
+        a = hull[e]
+        b = hull[(e + 1) % m]
+        ex = xs[b] - xs[a]
+        ey = ys[b] - ys[a]
+        length = np.sqrt(ex * ex + ey * ey)
+        # signed distance of p to the edge's line, positive inside (counter-clockwise hull)
+        if (ex * (py - ys[a]) - ey * (px - xs[a])) / length <= margin:
+            return False
+    return True

@@ -82,3 +82,86 @@ def plot_arm_behaviour(records: list[Path], path: Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)
+
+
+def plot_distance(
+    runs: dict[str, list[dict[str, str]]], *, change_after: int, path: Path | None,
+    ax: plt.Axes | None = None, mean: bool = False,
+    title: str = "Legged robot: distance per step of the greedy trial",
+) -> Path | None:
+    """Greedy distance per step over generations, with the model's optimum of each body."""
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(8, 4))
+    curves = []
+    for label, rows in runs.items():
+        g = column(rows, "generation")
+        d = column(rows, "distance_per_step")
+        curves.append(d)
+        ax.plot(g, d, lw=1.0 if mean else 1.5, alpha=0.55 if mean else 1.0, label=label)
+    if mean and curves:
+        n = min(len(c) for c in curves)
+        ax.plot(np.arange(1, n + 1), np.mean([c[:n] for c in curves], axis=0), color="k", lw=2.4,
+                label="mean")
+    rows = next(iter(runs.values()))
+    ax.plot(column(rows, "generation"), column(rows, "optimal_distance_per_step"), "--",
+            color="tab:red", lw=1.2, label="optimum of the body")
+    ax.axvline(change_after + 0.5, color="0.4", ls=":", lw=1.0, label="legs break")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("distance per step [m]")
+    ax.set_title(title)
+    ax.legend(fontsize=7, ncol=2)
+    if own:
+        fig.tight_layout()
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return Path(path) if path is not None else None
+
+
+def plot_tracks(records: list[Path], path: Path) -> Path:
+    """Tracks of the greedy trials at several generations (Fig. 14)."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for rec_path in records:
+        rec = read_json(rec_path)
+        env = np.array(rec["episode"]["env"])
+        label = f"gen {rec['generation']}" + (" (broken)" if rec["broken_legs"] else "")
+        fell = rec["episode"]["outcome"] == "PENALTY"
+        line, = ax.plot(env[:, 0], env[:, 1], "-o", ms=2, label=label + (", tumbled" if fell
+                                                                          else ""))
+        if fell:
+            ax.plot(env[-1, 0], env[-1, 1], "x", ms=9, color=line.get_color())
+    ax.set_xlabel("x (toward the light) [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title("Tracks of the greedy trials (Fig. 14)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_leg_patterns(records: list[Path], path: Path, steps: int = 15) -> Path:
+    """Per-leg state over the first steps of the greedy trial, broken legs in red (Fig. 15)."""
+    fig, axes = plt.subplots(12, max(len(records), 1), figsize=(5.5 * max(len(records), 1), 8),
+                             sharex=True, squeeze=False)
+    for col, rec_path in enumerate(records):
+        rec = read_json(rec_path)
+        states = np.array(rec["leg_states"])[: steps + 1]
+        broken = set(rec["broken_legs"])
+        for leg in range(1, 13):
+            ax = axes[leg - 1, col]
+            colour = "tab:red" if leg in broken else "tab:blue"
+            ax.step(np.arange(states.shape[0]), states[:, leg - 1], where="post", color=colour)
+            ax.set_ylim(0.5, 4.5)
+            ax.set_yticks([1, 2, 3, 4])
+            ax.tick_params(labelsize=5)
+            ax.set_ylabel(f"{leg}" + (" x" if leg in broken else ""), rotation=0, labelpad=12,
+                          fontsize=7, color=colour)
+        axes[0, col].set_title(f"generation {rec['generation']}: leg states (1 fwd+down, 2 back"
+                               f"+down, 3 fwd+up, 4 back+up); broken in red", fontsize=7)
+        axes[-1, col].set_xlabel("step")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)

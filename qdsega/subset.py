@@ -100,11 +100,15 @@ def carry_table(
     new_states: np.ndarray,
     new_actions: np.ndarray,
     fill: float,
+    new_actions_from_state_max: bool = False,
 ) -> np.ndarray:
     """Re-index a ``(n_states, n_exterior, n_actions)`` table onto a new subset.
 
     Entries whose interior state and action both exist in the old subset keep their
-    value; all others are ``fill``. Used to keep the Q-table between generations.
+    value; all others are ``fill``, except that with ``new_actions_from_state_max`` the
+    entries of actions new to the table start at the best kept value of their state
+    (states with nothing kept stay at ``fill``). Used to keep the Q-table between
+    generations.
     """
     n_ext = old_table.shape[1]
     out = np.full((new_states.shape[0], n_ext, new_actions.shape[0]), fill, dtype=old_table.dtype)
@@ -112,4 +116,9 @@ def carry_table(
     new_a, old_a = match_rows(old_actions, new_actions)
     every_ext = np.arange(n_ext)
     out[np.ix_(new_s, every_ext, new_a)] = old_table[np.ix_(old_s, every_ext, old_a)]
+    if new_actions_from_state_max and 0 < new_a.size < new_actions.shape[0] and new_s.size:
+        fresh = np.ones(new_actions.shape[0], dtype=bool)
+        fresh[new_a] = False
+        kept = out[np.ix_(new_s, every_ext, new_a)]
+        out[np.ix_(new_s, every_ext, np.flatnonzero(fresh))] = kept.max(axis=2, keepdims=True)
     return out

@@ -63,7 +63,8 @@ def learn_generation(
     shape = (subset.n_states, task.n_exterior, subset.n_actions)
     if config.keep_q and memory is not None:
         q = carry_table(memory.states, memory.actions, memory.q, subset.states, subset.actions,
-                        fill=config.q_init)
+                        fill=config.q_init,
+                        new_actions_from_state_max=config.new_action_q == "state_max")
         old_visits = np.zeros(shape[:2], dtype=np.int64)
         new_s, old_s = match_rows(memory.states, subset.states)
         old_visits[new_s] = memory.visits[old_s]

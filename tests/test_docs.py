@@ -5,6 +5,7 @@ from pathlib import Path
 
 from qdsega.config import describe
 from qdsega.tasks.arm.config import PRESETS
+from qdsega.tasks.legged.config import PRESETS as LEGGED_PRESETS
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
@@ -23,11 +24,22 @@ def test_quick_start_has_two_commands_and_ci_runs_the_second():
     assert test_command in (ROOT / ".ci" / "run").read_text()
 
 
-def test_every_open_parameter_is_in_the_readme():
-    preset = PRESETS["paper"]
-    for section, cfg in (("qdsega", preset.qdsega), ("ga", preset.ga), ("arm", preset.arm)):
+def _open_keys(preset, task_section: str, task_config) -> list[str]:
+    keys = []
+    for section, cfg in (("qdsega", preset.qdsega), ("ga", preset.ga),
+                         (task_section, task_config)):
         for name, _, reason, paper in describe(cfg):
             key = f"{section}.{name}"
-            if paper or preset.reasons.get(key, reason).startswith("paper:"):
-                continue
-            assert f"`{key}" in README, f"{key} is missing from the README's table"
+            if not (paper or preset.reasons.get(key, reason).startswith("paper:")):
+                keys.append(key)
+    return keys
+
+
+def test_every_open_parameter_is_in_the_readme():
+    arm, legged = PRESETS["paper"], LEGGED_PRESETS["paper"]
+    arm_part = README.split("### The arm", 1)[1].split("###", 1)[0]
+    legged_part = README.split("### The legged robot", 1)[1].split("##", 1)[0]
+    for key in _open_keys(arm, "arm", arm.arm):
+        assert f"`{key}`" in arm_part, f"{key} is missing from the README's arm table"
+    for key in _open_keys(legged, "legged", legged.legged):
+        assert f"`{key}`" in legged_part, f"{key} is missing from the README's legged table"

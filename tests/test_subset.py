@@ -41,3 +41,17 @@ def test_carry_table_keeps_only_surviving_pairs():
     np.testing.assert_array_equal(out[0, :, 0], old[0, :, 1])
     np.testing.assert_array_equal(out[1, :, 0], old[2, :, 1])
     assert np.all(out[2] == -1.0) and np.all(out[:, :, 1] == -1.0)
+
+
+def test_new_actions_can_start_at_their_states_best_kept_value():
+    old_states = np.array([[0], [1]])
+    old_actions = np.array([[1], [2]])
+    old = np.array([[[1.0, 5.0]], [[-3.0, -1.0]]])  # (2 states, 1 exterior, 2 actions)
+    new_states = np.array([[0], [1], [9]])
+    new_actions = np.array([[2], [8]])  # action [2] kept, [8] new
+    out = carry_table(old_states, old_actions, old, new_states, new_actions, fill=0.0,
+                      new_actions_from_state_max=True)
+    # state 0 keeps only action [2] (5.0): the new action starts there; state 1 at -1.0
+    np.testing.assert_array_equal(out[:2, 0, 0], [5.0, -1.0])
+    np.testing.assert_array_equal(out[:2, 0, 1], [5.0, -1.0])
+    assert np.all(out[2] == 0.0)  # a new state has nothing kept

@@ -1,0 +1,164 @@
+"""The 12-legged robot walking on after legs break (paper 3.2, Figs. 12-15).
+
+``--generations-before`` generations with the intact robot, then the legs of
+``--broken-legs`` break (they no longer move nor hold the body), then
+``--generations-after`` more. After each generation a greedy trial (argmax Q, fixed length,
+from the initial pose) measures the distance walked per step.
+
+    python -m experiments.legged_leg_failure --seed 0 --out runs/legged-0
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from qdsega.cli import OneLineParser, fail, non_negative_int, positive_int, versions
+from qdsega.config import format_description, to_dict
+from qdsega.runner import Run, RunDirError, check_out_dir
+from qdsega.tasks.legged.config import DEFAULT_PRESET, PRESETS, parse_legs
+from qdsega.tasks.legged.minimal import LeggedMinimalTask
+
+DEFAULT_BROKEN_LEGS = (1, 3)  # paper: legs 1 and 3 (both on the left)
+
+
+@dataclass(frozen=True)
+class LeggedExperimentConfig:
+    """One run of the leg-failure experiment (the CLI's arguments)."""
+
+    seed: int = 0
+    backend: Literal["minimal"] = "minimal"
+    generations_before: int = 100  # paper: 100 reproductions with the normal robot
+    generations_after: int = 100  # paper: another 100 after the failure
+    trials: int = 10_000  # paper: 10000 trials per learning dynamics
+    broken_legs: tuple[int, ...] = DEFAULT_BROKEN_LEGS
+    preset: str = DEFAULT_PRESET
+    evaluation_steps: int = 30  # length of the greedy evaluation trial
+
+    @property
+    def n_generations(self) -> int:
+        return self.generations_before + self.generations_after
+
+    def recorded_generations(self) -> set[int]:
+        """Fig. 14's generations 10, 50, 100, 101, 150, 200 on this schedule."""
+        b, n = self.generations_before, self.n_generations
+        marks = {10, 50, b, b + 1, b + self.generations_after // 2, n}
+        return {g for g in marks if 1 <= g <= n}
+
+
+def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
+    if cfg.preset not in PRESETS:
+        raise ValueError(f"unknown preset {cfg.preset!r}; known: {', '.join(PRESETS)}")
+    preset = PRESETS[cfg.preset]
+    qd = dataclasses.replace(preset.qdsega, trials_per_generation=cfg.trials)
+    intact = LeggedMinimalTask(preset.legged, evaluation_steps=cfg.evaluation_steps)
+    broken = LeggedMinimalTask(preset.legged, cfg.broken_legs,
+                               evaluation_steps=cfg.evaluation_steps)
+    if min(broken.working_per_side) == 0:
+        raise ValueError(f"--broken-legs {','.join(map(str, cfg.broken_legs))} leaves a side "
+                         "without a working leg: the robot cannot stand")
+    record = {
+        "experiment": "legged_leg_failure",
+        "experiment_config": to_dict(cfg),
+        "preset": {"name": preset.name, "summary": preset.summary, "reasons": preset.reasons},
+        "qdsega": to_dict(qd),
+        "ga": to_dict(preset.ga),
+        "legged": to_dict(preset.legged),
+        "optimal_distance_per_step": {"intact": intact.optimal_distance_per_step(),
+                                      "broken": broken.optimal_distance_per_step()},
+        "seed": cfg.seed,
+        "versions": versions(),
+    }
+    return Run(
+        out=out, record=record,
+        task_for=lambda g: intact if g <= cfg.generations_before else broken,
+        phase_for=lambda g: "before" if g <= cfg.generations_before else "after",
+        n_generations=cfg.n_generations, qdsega=qd, ga=preset.ga, seed=cfg.seed,
+        record_at=cfg.recorded_generations(), label=f"legged seed {cfg.seed}",
+    )
+
+
+def make_figures(out: Path, cfg: LeggedExperimentConfig) -> list[Path]:
+    from qdsega import plots
+
+    figures = out / "figures"
+    figures.mkdir(exist_ok=True)
+    rows = plots.load_metrics(out)
+    records = sorted((out / "episodes").glob("gen*.json"))
+    patterns = [out / "episodes" / f"gen{g:03d}.json"
+                for g in (cfg.generations_before, cfg.n_generations)]
+    return [
+        plots.plot_distance({f"seed {cfg.seed}": rows}, change_after=cfg.generations_before,
+                            path=figures / "distance.png"),
+        plots.plot_tracks(records, figures / "tracks.png"),
+        plots.plot_leg_patterns([p for p in patterns if p.exists()], figures / "pattern.png"),
+    ]
+
+
+def parser() -> argparse.ArgumentParser:
+    p = OneLineParser(prog="python -m experiments.legged_leg_failure",
+                      description=__doc__.split("\n\n")[0])
+    p.add_argument("--backend", choices=("minimal",), default="minimal",
+                   help="minimal = Svinin's minimal model (default)")
+    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="run directory (must be new, "
+                   "or an unfinished run with --resume)")
+    p.add_argument("--generations-before", type=positive_int, default=100)
+    p.add_argument("--generations-after", type=non_negative_int, default=100)
+    p.add_argument("--trials", type=positive_int, default=10_000, help="trials per generation")
+    p.add_argument("--broken-legs", default="1,3", metavar="LEGS",
+                   help="legs that break, comma-separated, 1-12: odd left, even right, front "
+                        "to back (default 1,3)")
+    p.add_argument("--preset", choices=tuple(PRESETS), default=DEFAULT_PRESET,
+                   help=f"choices the paper leaves open (default {DEFAULT_PRESET}): " +
+                   "; ".join(f"{k}: {v.summary}" for k, v in PRESETS.items()))
+    p.add_argument("--resume", action="store_true", help="continue an unfinished run in --out")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    return p
+
+
+def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int:
+    args = parser().parse_args(argv)
+    prog = parser().prog
+    try:
+        legs = parse_legs(args.broken_legs)
+    except ValueError as err:
+        fail(f"--broken-legs: {err}", prog=prog)
+    cfg = LeggedExperimentConfig(
+        seed=args.seed, backend=args.backend, generations_before=args.generations_before,
+        generations_after=args.generations_after, trials=args.trials, broken_legs=legs,
+        preset=args.preset)
+    try:
+        run = build_run(cfg, args.out)
+        check_out_dir(args.out, run.record, args.resume)
+    except (ValueError, RunDirError) as err:
+        fail(str(err), prog=prog)
+    if not args.quiet:
+        print(f"legged experiment, broken legs {list(legs)}, preset {cfg.preset}, seed "
+              f"{cfg.seed}, out {args.out}")
+        reasons = PRESETS[cfg.preset].reasons
+        print(format_description(run.qdsega, reasons, "qdsega"))
+        print(format_description(run.ga, reasons, "ga"))
+        print(format_description(PRESETS[cfg.preset].legged, reasons, "legged"))
+    rows = run.run(resume=args.resume, stop_after=stop_after)
+    if stop_after is not None and len(rows) < cfg.n_generations:
+        return 0
+    make_figures(args.out, cfg)
+    if not args.quiet:
+        b = cfg.generations_before
+        for row in rows:
+            g = int(row["generation"])
+            if g in (b, b + 1, cfg.n_generations):
+                ratio = float(row["distance_per_step"]) / float(row["optimal_distance_per_step"])
+                print(f"  generation {g:3d} ({row['phase']}): distance/optimum {ratio:.2f}, "
+                      f"lateral/step {float(row['lateral_per_step']):+.4f}, tumble rate "
+                      f"{float(row['tumble_rate']):.3f}, actions {row['n_actions']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,67 @@
+"""The leg-failure experiment end to end through its CLI: files, determinism, resume, input."""
+
+import numpy as np
+import pytest
+
+from experiments import legged_leg_failure as exp
+from qdsega.io import read_csv, read_json, read_npz
+
+SMALL = ["--trials", "40", "--generations-before", "3", "--generations-after", "2", "--quiet"]
+
+
+def run(out, *extra, stop_after=None):
+    return exp.main(["--seed", "2", "--out", str(out), *SMALL, *extra], stop_after=stop_after)
+
+
+def metrics_without_wall(out):
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in read_csv(out / "metrics.csv")]
+
+
+def test_small_run_end_to_end(tmp_path):
+    out = tmp_path / "run"
+    assert run(out) == 0
+    rows = read_csv(out / "metrics.csv")
+    assert [r["phase"] for r in rows] == ["before"] * 3 + ["after"] * 2
+    for col in ("distance_per_step", "lateral_per_step", "tumble_rate",
+                "optimal_distance_per_step", "gain", "n_actions"):
+        assert col in rows[0]
+    optimum = [float(r["optimal_distance_per_step"]) for r in rows]
+    assert optimum[:3] == [pytest.approx(0.06)] * 3 and optimum[3:] == [pytest.approx(0.04)] * 2
+    config = read_json(out / "config.json")
+    assert config["experiment_config"]["broken_legs"] == [1, 3]
+    assert read_json(out / "episodes" / "gen004.json")["broken_legs"] == [1, 3]
+    assert read_json(out / "episodes" / "gen003.json")["broken_legs"] == []
+    for name in ("distance.png", "tracks.png", "pattern.png"):
+        assert (out / "figures" / name).stat().st_size > 1000
+
+
+def test_broken_legs_do_not_move_in_the_greedy_trial(tmp_path):
+    out = tmp_path / "run"
+    run(out, "--broken-legs", "2,7")
+    rec = read_json(out / "episodes" / "gen005.json")
+    states = np.array(rec["leg_states"])
+    assert rec["broken_legs"] == [2, 7]
+    assert np.all(states[:, [1, 6]] == 1)  # legs 2 and 7 keep their initial state
+
+
+def test_same_seed_same_metrics_and_resume(tmp_path):
+    run(tmp_path / "a")
+    run(tmp_path / "b")
+    assert metrics_without_wall(tmp_path / "a") == metrics_without_wall(tmp_path / "b")
+    killed = tmp_path / "killed"
+    run(killed, stop_after=3)  # killed right after the failure generation's checkpoint
+    run(killed, "--resume")
+    assert metrics_without_wall(killed) == metrics_without_wall(tmp_path / "a")
+    a, b = read_npz(killed / "checkpoint.npz"), read_npz(tmp_path / "a" / "checkpoint.npz")
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key])
+
+
+@pytest.mark.parametrize("legs", ["0", "13", "1,x", "3,3", "1,3,5,7,9,11", "2,4,6,8,10,12"])
+def test_invalid_broken_legs_are_refused(tmp_path, capsys, legs):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as err:
+        exp.main(["--out", str(out), "--broken-legs", legs])
+    assert err.value.code == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert not out.exists()
