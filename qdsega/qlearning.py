@@ -8,9 +8,11 @@ the robot's pose):
 * ``reset(data, env, rng) -> exterior``: put ``env`` at a trial's start, return its
   exterior state;
 * ``observe(data, env) -> exterior``: the exterior state of ``env``;
-* ``step(data, s, a, s_next, env, rng) -> (reward, outcome, exterior_next)``: carry out
-  action ``a`` from interior state ``s`` (its target is ``s_next``), update ``env``, and
-  report the reward and an ``Outcome`` code (``qdsega.layered``).
+* ``step(data, s, a, s_next, env, rng) -> (reward, outcome, exterior_next, reason)``:
+  carry out action ``a`` from interior state ``s`` (its target is ``s_next``), update
+  ``env``, and report the reward, an ``Outcome`` code and the lower agents' answer, a
+  ``LowerAgentReason`` code (``qdsega.layered``; ``REACHED`` unless the outcome is
+  ``LOWER_AGENT_PENALTY``).
 
 The Q-table is ``q[interior, exterior, action]``. Random numbers come from the one
 ``numpy.random.Generator`` of the run, passed in (numba advances its state in place).
@@ -23,11 +25,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from qdsega.layered import Outcome
+from qdsega.layered import LowerAgentReason, Outcome
 
 _CONTINUE = int(Outcome.CONTINUE)
 _STEP_LIMIT = int(Outcome.STEP_LIMIT)
 N_OUTCOMES = len(Outcome)
+N_REASONS = len(LowerAgentReason)
 
 
 @njit(cache=True)
@@ -64,8 +67,8 @@ def q_update(
 
 @njit  # not cached: numba cannot cache functions that take kernels as arguments
 def _run_trials(
-    step, reset, data, q, visits, uses, outcome_counts, outcome_steps, next_state, initial,
-    n_trials, max_steps, alpha, gamma, temperature, env, rng,
+    step, reset, data, q, visits, uses, outcome_counts, outcome_steps, reason_counts, next_state,
+    initial, n_trials, max_steps, alpha, gamma, temperature, env, rng,
 ):
     total_reward = 0.0
     total_steps = 0
@@ -77,7 +80,8 @@ def _run_trials(
         for _ in range(max_steps):
             a = boltzmann_choice(q[s, e], temperature, rng)
             s2 = next_state[a]
-            reward, code, e2 = step(data, s, a, s2, env, rng)
+            reward, code, e2, reason = step(data, s, a, s2, env, rng)
+            reason_counts[reason] += 1
             terminal = code != _CONTINUE
             q_update(q, s, e, a, reward, s2, e2, terminal, alpha, gamma)
             visits[s, e] += 1
@@ -105,6 +109,7 @@ class LearningStats:
     visits: np.ndarray  # (n_states, n_exterior) visits in this generation
     outcome_counts: np.ndarray  # (N_OUTCOMES,) trials per Outcome (STEP_LIMIT included)
     outcome_steps: np.ndarray  # (N_OUTCOMES,) steps of the trials with each outcome
+    reason_counts: np.ndarray  # (N_REASONS,) steps per lower agents' answer (LowerAgentReason)
 
     @property
     def gain(self) -> float:
@@ -141,12 +146,14 @@ def run_trials(
     uses = np.zeros(n_actions, dtype=np.int64)
     counts = np.zeros(N_OUTCOMES, dtype=np.int64)
     steps = np.zeros(N_OUTCOMES, dtype=np.int64)
+    reasons = np.zeros(N_REASONS, dtype=np.int64)
     env = np.zeros(env_size)
     total_reward, total_steps = _run_trials(
-        step, reset, data, q, visits, uses, counts, steps, next_state, initial, n_trials,
-        max_steps, alpha, gamma, temperature, env, rng,
+        step, reset, data, q, visits, uses, counts, steps, reasons, next_state, initial,
+        n_trials, max_steps, alpha, gamma, temperature, env, rng,
     )
-    return LearningStats(float(total_reward), int(total_steps), uses, visits, counts, steps)
+    return LearningStats(float(total_reward), int(total_steps), uses, visits, counts, steps,
+                         reasons)
 
 
 @njit  # not cached (kernel arguments)
@@ -158,7 +165,7 @@ def _greedy(step, observe, data, q, next_state, initial, max_steps, env, rng, ac
     exts[0] = e
     for k in range(max_steps):
         a = np.argmax(q[s, e])
-        reward, code, e2 = step(data, s, a, next_state[a], env, rng)
+        reward, code, e2, _ = step(data, s, a, next_state[a], env, rng)
         actions[k] = a
         rewards[k] = reward
         envs[k + 1] = env

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from qdsega.layered import Outcome
+from qdsega.layered import LowerAgentReason, Outcome
 from qdsega.tasks.arm.config import ArmConfig
 from qdsega.tasks.arm.kinematic import (
     ArmKinematicTask,
@@ -98,7 +98,7 @@ def test_fast_obstacle_crossing_a_link_between_end_points_is_caught():
     ox, oy = 0.5 + 0.3 * math.cos(bottom), 0.5 + 0.3 * math.sin(bottom)
     assert obstacle_clearance(q0, 0.15, 0.01, 0.1, ox, oy) > 0.05
     assert obstacle_clearance(q1, 0.15, 0.01, 0.1, ox, oy) > 0.05
-    code, t, _ = move(q0, q1, bottom, prm)
+    code, t, _, _ = move(q0, q1, bottom, prm)
     assert code == Outcome.PENALTY and 0.0 < t < 40.0 / 60.0
     assert _brute_touch(q0, q1, bottom, prm, 20_000) < 0.0  # really touched
 
@@ -117,7 +117,7 @@ def test_continuous_test_agrees_with_dense_sampling_on_random_steps():
         brute = _brute_touch(q0, q1, phase, prm, 4000)
         if abs(brute) < 2e-3:
             continue  # grazing: within the sampler's own resolution
-        code, _, _ = move(q0, q1, phase, prm)
+        code, _, _, _ = move(q0, q1, phase, prm)
         assert (code == Outcome.PENALTY) == (brute < 0.0)
         checked += 1
     assert checked > 200
@@ -130,7 +130,7 @@ def test_goal_at_the_end_of_the_step():
     tip = joint_positions(up, 0.15)[-1]
     prm = params(goal_center=(float(tip[0]), float(tip[1])),
                  orbit_center=(-0.5, 1.2), orbit_radius=0.2)
-    code, t, _ = move(np.zeros(10), up, 0.0, prm)
+    code, t, _, _ = move(np.zeros(10), up, 0.0, prm)
     assert code == Outcome.GOAL and t == pytest.approx(40.0 / 60.0)
 
 
@@ -142,8 +142,8 @@ def test_goal_along_the_motion_only_with_goal_test_motion():
     tip = joint_positions(mid, 0.15)[-1]  # passed half-way through the motion
     common = dict(goal_center=(float(tip[0]), float(tip[1])), goal_radius=0.05,
                   orbit_center=(-0.5, 1.2), orbit_radius=0.2)
-    code_end, _, _ = move(np.zeros(10), up, 0.0, params(goal_test="end", **common))
-    code_motion, t, _ = move(np.zeros(10), up, 0.0, params(goal_test="motion", **common))
+    code_end, _, _, _ = move(np.zeros(10), up, 0.0, params(goal_test="end", **common))
+    code_motion, t, _, _ = move(np.zeros(10), up, 0.0, params(goal_test="motion", **common))
     assert code_end == Outcome.CONTINUE
     assert code_motion == Outcome.GOAL and t < 20.0 / 60.0
 
@@ -153,8 +153,8 @@ def test_lower_agent_penalty_path():
     prm = params(joint_limit_deg=30.0)
     q1 = np.zeros(10)
     q1[3] = math.radians(40.0)
-    code, _, _ = move(np.zeros(10), q1, 0.0, prm)
-    assert code == Outcome.LOWER_AGENT_PENALTY
+    code, _, _, reason = move(np.zeros(10), q1, 0.0, prm)
+    assert code == Outcome.LOWER_AGENT_PENALTY and reason == LowerAgentReason.OUT_OF_RANGE
 
 
 @pytest.mark.parametrize("changes, message", [
@@ -176,3 +176,22 @@ def test_exterior_sectors():
     assert _observe(data, np.array([2 * math.pi - 0.01])) == 19
     assert _observe(data, np.array([-0.01])) == 19  # phases wrap
     assert _observe(data, np.array([math.pi + 0.01])) == 10
+
+
+def test_lower_agent_penalties_reach_the_upper_agent_with_their_reason():
+    from qdsega.qlearning import run_trials
+    from qdsega.subset import build_closed_subset
+
+    task = ArmKinematicTask(dataclasses.replace(CFG, joint_limit_deg=30.0))
+    rng = np.random.default_rng(0)
+    population = rng.integers(0, 9, size=(40, 10))
+    population[:, 0] = 8  # every action asks joint 1 for 40 deg: beyond the 30-deg range
+    subset = build_closed_subset(population, task.initial_state, task.reach)
+    q = np.zeros((subset.n_states, task.n_exterior, subset.n_actions))
+    stats = run_trials(task.kernels(), task.data(subset), q, subset.next_state, initial=0,
+                       n_trials=50, max_steps=5, alpha=0.5, gamma=0.9, temperature=5.0,
+                       env_size=1, rng=rng)
+    assert stats.outcome_counts[Outcome.LOWER_AGENT_PENALTY] == 50  # every first step fails
+    assert stats.reason_counts[LowerAgentReason.OUT_OF_RANGE] == 50
+    assert stats.total_reward == pytest.approx(50 * CFG.lower_agent_penalty)
+    assert np.all(q[0][q[0] != 0] < 0)  # the upper agent learned to avoid those actions

@@ -87,12 +87,12 @@ def test_reward_17_by_hand():
     stable = support_stable(states, task.broken, CFG)
     data = (states, stable, task.side, task.broken, task._params)
     env = np.array([0.0, 0.0, 0.0])
-    reward, code, ext = _step(data, 0, 0, 1, env, np.random.default_rng(0))
+    reward, code, ext, _ = _step(data, 0, 0, 1, env, np.random.default_rng(0))
     # all 12 legs drive: F = 12, M = 0, du = 0.18; d falls by 0.18: r = 100 * 0.18
     assert code == Outcome.CONTINUE and env == pytest.approx([0.18, 0.0, 0.0])
     assert reward == pytest.approx(18.0)
     env = np.array([0.0, 0.0, 0.5])  # heading 0.5 rad: the step also moves sideways
-    reward, _, _ = _step(data, 0, 0, 1, env, np.random.default_rng(0))
+    reward, _, _, _ = _step(data, 0, 0, 1, env, np.random.default_rng(0))
     dx, dy = 0.18 * math.cos(0.5), 0.18 * math.sin(0.5)
     d_drop = 100.0 - math.hypot(100.0 - dx, dy)
     assert reward == pytest.approx(100.0 * d_drop - abs(dy))
@@ -104,7 +104,7 @@ def test_tumble_ends_the_trial_with_the_penalty():
     stable = support_stable(states, task.broken, CFG)
     assert list(stable) == [True, False]
     data = (states, stable, task.side, task.broken, task._params)
-    reward, code, _ = _step(data, 0, 0, 1, np.zeros(3), np.random.default_rng(0))
+    reward, code, _, _ = _step(data, 0, 0, 1, np.zeros(3), np.random.default_rng(0))
     assert code == Outcome.PENALTY and reward == -100.0
 
 

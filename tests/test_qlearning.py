@@ -17,7 +17,7 @@ Q_STAR = np.array([[9.0, -5.0, 8.1], [9.0, 10.0, 8.1]])
 
 @njit
 def _step(data, s, a, s_next, env, rng):
-    return data[0][s, a], data[1][s, a], 0
+    return data[0][s, a], data[1][s, a], 0, 0
 
 
 @njit

@@ -197,7 +197,7 @@ def _clearance_and_bound(q0, q1, angles, prm, ox, oy):
 
 @njit(cache=True)
 def move(q0, q1, phase0, prm):
-    """Carry out one step; returns (outcome, time the step ended, phase then).
+    """Carry out one step; returns (outcome, time the step ended, phase then, motor reason).
 
     Tests touching continuously over the motion (see the module docstring), and the goal
     at the end (``goal_test = end``) or along the motion (``motion``).
@@ -206,7 +206,7 @@ def move(q0, q1, phase0, prm):
     w_obs = prm[P_OMEGA_OBS]
     duration, reason, _ = stepping_motors(q0, q1, omega, prm[P_LIMIT])
     if reason != _REACHED:
-        return _LOWER, 0.0, phase0
+        return _LOWER, 0.0, phase0, reason
     along = prm[P_GOAL_MOTION] > 0.5
     angles = np.empty(q0.shape[0])
     t = 0.0
@@ -217,32 +217,32 @@ def move(q0, q1, phase0, prm):
         oy = prm[P_CY] + prm[P_R] * np.sin(phase)
         c, dt, tx, ty, tip_speed = _clearance_and_bound(q0, q1, angles, prm, ox, oy)
         if c <= prm[P_TOL]:
-            return _PENALTY, t, phase
+            return _PENALTY, t, phase, reason
         g = math.hypot(tx - prm[P_GX], ty - prm[P_GY]) - prm[P_RGOAL]
         if g < 0.0 and (along or t >= duration):
-            return _GOAL, t, phase
+            return _GOAL, t, phase, reason
         if t >= duration:
-            return _CONTINUE, t, phase
+            return _CONTINUE, t, phase, reason
         if along and tip_speed > 0.0:
             dt = min(dt, max(g, prm[P_TOL]) / tip_speed)
         t = min(t + dt, duration)
-    return _PENALTY, t, phase0 + w_obs * t
+    return _PENALTY, t, phase0 + w_obs * t, reason
 
 
 @njit(cache=True)
 def _step(data, s, a, s_next, env, rng):
     states = data[0]
     prm = data[1]
-    code, _, phase = move(states[s], states[s_next], env[0], prm)
+    code, _, phase, reason = move(states[s], states[s_next], env[0], prm)
     env[0] = phase
     e2 = _observe(data, env)
     if code == _GOAL:
-        return prm[P_REWARD], code, e2
+        return prm[P_REWARD], code, e2, reason
     if code == _PENALTY:
-        return prm[P_PENALTY], code, e2
+        return prm[P_PENALTY], code, e2, reason
     if code == _LOWER:
-        return prm[P_LOWER_PENALTY], code, e2
-    return 0.0, code, e2
+        return prm[P_LOWER_PENALTY], code, e2, reason
+    return 0.0, code, e2, reason
 
 
 def check_feasible(config: ArmConfig) -> None:
@@ -349,6 +349,7 @@ class ArmKinematicTask(Task):
             "success_rate": stats.rate(Outcome.GOAL),
             "steps_to_goal": stats.mean_steps(Outcome.GOAL),
             "collision_rate": stats.rate(Outcome.PENALTY),
+            "lower_agent_penalty_rate": stats.rate(Outcome.LOWER_AGENT_PENALTY),
             "greedy_success_rate": float(np.mean([e.outcome == Outcome.GOAL for e in episodes])),
             "n_actions_in_goal": int(in_goal.sum()),
         }
@@ -363,7 +364,7 @@ class ArmKinematicTask(Task):
             # the last step ended early (goal reached on the way, or a touch): draw the arm
             # where it was at that moment, not at the target it never reached
             q0, q1 = poses[-2], poses[-1]
-            _, t_end, _ = move(q0, q1, chosen.env[-2, 0], self._params)
+            _, t_end, _, _ = move(q0, q1, chosen.env[-2, 0], self._params)
             poses[-1] = np.empty_like(q0)
             pose_at(q0, q1, self.config.joint_speed, t_end, poses[-1])
         return {

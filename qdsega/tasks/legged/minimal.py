@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 from qdsega.geometry import inside_convex_hull
-from qdsega.layered import Outcome
+from qdsega.layered import LowerAgentReason, Outcome
 from qdsega.qlearning import Episode, LearningStats, greedy_episode
 from qdsega.subset import ClosedSubset
 from qdsega.tasks.base import Task, episode_summary
@@ -41,6 +41,7 @@ N_PARAMS = 11
 
 _CONTINUE = int(Outcome.CONTINUE)
 _PENALTY = int(Outcome.PENALTY)
+_REACHED = int(LowerAgentReason.REACHED)
 
 
 def foot_positions(config: LeggedConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -159,11 +160,11 @@ def _step(data, s, a, s_next, env, rng):
     env[2] = theta
     e2 = _observe(data, env)
     if not stable[s_next]:
-        return prm[P_PENALTY], _PENALTY, e2
+        return prm[P_PENALTY], _PENALTY, e2, _REACHED
     d0 = math.hypot(prm[P_LIGHT] - x0, y0)
     d1 = math.hypot(prm[P_LIGHT] - x, y)
     reward = prm[P_SCALE] * (d0 - d1) - abs(y - y0)  # (17)
-    return reward, _CONTINUE, e2
+    return reward, _CONTINUE, e2, _REACHED
 
 
 class LeggedMinimalTask(Task):
