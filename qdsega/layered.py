@@ -28,6 +28,7 @@ class Outcome(IntEnum):
     PENALTY = 2  # task penalty: the arm touched the obstacle, the robot tumbled
     LOWER_AGENT_PENALTY = 3  # a lower agent could not realise its desired state
     STEP_LIMIT = 4  # not returned by a step: the trial ran out of steps
+    MISSING = -1  # not an outcome: the task has not computed this transition yet
 
 
 class LowerAgentReason(IntEnum):

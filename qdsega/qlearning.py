@@ -20,6 +20,7 @@ The Q-table is ``q[interior, exterior, action]``. Random numbers come from the o
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,8 @@ from qdsega.layered import LowerAgentReason, Outcome
 
 _CONTINUE = int(Outcome.CONTINUE)
 _STEP_LIMIT = int(Outcome.STEP_LIMIT)
-N_OUTCOMES = len(Outcome)
+_MISSING = int(Outcome.MISSING)
+N_OUTCOMES = int(Outcome.STEP_LIMIT) + 1  # MISSING is never counted
 N_REASONS = len(LowerAgentReason)
 
 
@@ -68,35 +70,47 @@ def q_update(
 @njit  # not cached: numba cannot cache functions that take kernels as arguments
 def _run_trials(
     step, reset, data, q, visits, uses, outcome_counts, outcome_steps, reason_counts, next_state,
-    initial, n_trials, max_steps, alpha, gamma, temperature, env, rng,
+    initial, n_trials, max_steps, alpha, gamma, temperature, env, rng, cursor, acc,
 ):
-    total_reward = 0.0
-    total_steps = 0
-    for _ in range(n_trials):
-        e = reset(data, env, rng)
-        s = initial
+    """The trial loop; returns True when it stopped at a transition the task must provide.
+
+    ``cursor`` = [trial, steps so far in it, s, e, pending action or -1] and ``acc`` =
+    [total reward, total steps] carry the loop's state across such stops, so that a resumed
+    loop draws exactly the random numbers an uninterrupted one would.
+    """
+    while cursor[0] < n_trials:
+        if cursor[1] == 0 and cursor[4] < 0:  # a new trial
+            cursor[3] = reset(data, env, rng)
+            cursor[2] = initial
         outcome = _STEP_LIMIT
-        steps = 0
-        for _ in range(max_steps):
-            a = boltzmann_choice(q[s, e], temperature, rng)
+        while cursor[1] < max_steps:
+            s = cursor[2]
+            e = cursor[3]
+            a = cursor[4] if cursor[4] >= 0 else boltzmann_choice(q[s, e], temperature, rng)
             s2 = next_state[a]
             reward, code, e2, reason = step(data, s, a, s2, env, rng)
+            if code == _MISSING:
+                cursor[4] = a
+                return True
+            cursor[4] = -1
             reason_counts[reason] += 1
             terminal = code != _CONTINUE
             q_update(q, s, e, a, reward, s2, e2, terminal, alpha, gamma)
             visits[s, e] += 1
             uses[a] += 1
-            total_reward += reward
-            steps += 1
+            acc[0] += reward
+            cursor[1] += 1
             if terminal:
                 outcome = code
                 break
-            s = s2
-            e = e2
-        total_steps += steps
+            cursor[2] = s2
+            cursor[3] = e2
+        acc[1] += cursor[1]
         outcome_counts[outcome] += 1
-        outcome_steps[outcome] += steps
-    return total_reward, total_steps
+        outcome_steps[outcome] += cursor[1]
+        cursor[0] += 1
+        cursor[1] = 0
+    return False
 
 
 @dataclass
@@ -132,11 +146,16 @@ def run_trials(
     kernels: tuple, data: tuple, q: np.ndarray, next_state: np.ndarray, *, initial: int,
     n_trials: int, max_steps: int, alpha: float, gamma: float, temperature: float,
     env_size: int, rng: np.random.Generator,
+    provide: Callable[[tuple, int, int], tuple] | None = None,
 ) -> LearningStats:
     """Run ``n_trials`` Q-learning trials in place on ``q`` ``(n_states, n_exterior, n_actions)``.
 
     Every trial starts from interior state ``initial`` and ends at the goal, at a penalty
-    (task or lower agent), or after ``max_steps`` steps.
+    (task or lower agent), or after ``max_steps`` steps. A step kernel may answer
+    ``Outcome.MISSING`` for a transition it has not got yet (physics computed on first
+    use): the loop stops there, ``provide(data, s, a)`` returns the data with it, and the
+    loop resumes where it stopped, so the result does not depend on when transitions are
+    computed.
     """
     step, reset, _ = kernels
     n_states, n_ext, n_actions = q.shape
@@ -148,12 +167,15 @@ def run_trials(
     steps = np.zeros(N_OUTCOMES, dtype=np.int64)
     reasons = np.zeros(N_REASONS, dtype=np.int64)
     env = np.zeros(env_size)
-    total_reward, total_steps = _run_trials(
-        step, reset, data, q, visits, uses, counts, steps, reasons, next_state, initial,
-        n_trials, max_steps, alpha, gamma, temperature, env, rng,
-    )
-    return LearningStats(float(total_reward), int(total_steps), uses, visits, counts, steps,
-                         reasons)
+    cursor = np.array([0, 0, initial, 0, -1], dtype=np.int64)
+    acc = np.zeros(2)
+    while _run_trials(step, reset, data, q, visits, uses, counts, steps, reasons, next_state,
+                      initial, n_trials, max_steps, alpha, gamma, temperature, env, rng, cursor,
+                      acc):
+        if provide is None:
+            raise RuntimeError("a step kernel asked for a transition and no provider was given")
+        data = provide(data, int(cursor[2]), int(cursor[4]))
+    return LearningStats(float(acc[0]), int(acc[1]), uses, visits, counts, steps, reasons)
 
 
 @njit  # not cached (kernel arguments)
@@ -166,6 +188,10 @@ def _greedy(step, observe, data, q, next_state, initial, max_steps, env, rng, ac
     for k in range(max_steps):
         a = np.argmax(q[s, e])
         reward, code, e2, _ = step(data, s, a, next_state[a], env, rng)
+        if code == _MISSING:
+            actions[k] = a
+            exts[k] = s  # where it stopped: (state, action) to provide
+            return k, code
         actions[k] = a
         rewards[k] = reward
         envs[k + 1] = env
@@ -191,14 +217,24 @@ class Episode:
 def greedy_episode(
     kernels: tuple, data: tuple, q: np.ndarray, next_state: np.ndarray, *, initial: int,
     max_steps: int, env0: np.ndarray, rng: np.random.Generator,
+    provide: Callable[[tuple, int, int], tuple] | None = None,
 ) -> Episode:
-    """Follow argmax Q (ties: the lowest action index) for at most ``max_steps`` steps."""
+    """Follow argmax Q (ties: the lowest action index) for at most ``max_steps`` steps.
+
+    A missing transition is provided (see ``run_trials``) and the episode is run again from
+    its start; it is deterministic, so nothing changes but the time it takes.
+    """
     step, _, observe = kernels
-    env = np.array(env0, dtype=np.float64)
-    actions = np.zeros(max_steps, dtype=np.int64)
-    rewards = np.zeros(max_steps)
-    exts = np.zeros(max_steps + 1, dtype=np.int64)
-    envs = np.zeros((max_steps + 1, env.size))
-    n, code = _greedy(step, observe, data, q, next_state, initial, max_steps, env, rng,
-                      actions, exts, rewards, envs)
-    return Episode(actions[:n], rewards[:n], exts[: n + 1], envs[: n + 1], Outcome(code))
+    while True:
+        env = np.array(env0, dtype=np.float64)
+        actions = np.zeros(max_steps, dtype=np.int64)
+        rewards = np.zeros(max_steps)
+        exts = np.zeros(max_steps + 1, dtype=np.int64)
+        envs = np.zeros((max_steps + 1, env.size))
+        n, code = _greedy(step, observe, data, q, next_state, initial, max_steps, env, rng,
+                          actions, exts, rewards, envs)
+        if code != _MISSING:
+            return Episode(actions[:n], rewards[:n], exts[: n + 1], envs[: n + 1], Outcome(code))
+        if provide is None:
+            raise RuntimeError("a step kernel asked for a transition and no provider was given")
+        data = provide(data, int(exts[n]), int(actions[n]))

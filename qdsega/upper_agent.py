@@ -75,7 +75,7 @@ def learn_generation(
         task.kernels(), task.data(subset), q, subset.next_state, initial=0,
         n_trials=config.trials_per_generation, max_steps=config.max_steps_per_trial,
         alpha=config.alpha, gamma=config.gamma, temperature=config.temperature,
-        env_size=task.env_size, rng=rng,
+        env_size=task.env_size, rng=rng, provide=task.provide,
     )
     visits_total = old_visits + stats.visits
     mask = None

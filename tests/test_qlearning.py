@@ -69,3 +69,32 @@ def test_same_generator_state_gives_the_same_learning():
         out.append((q, rng.random()))
     np.testing.assert_array_equal(out[0][0], out[1][0])
     assert out[0][1] == out[1][1]  # numba advanced the caller's generator identically
+
+
+@njit
+def _lazy_step(data, s, a, s_next, env, rng):
+    if not data[2][s, a]:
+        return 0.0, -1, 0, 0  # Outcome.MISSING: not computed yet
+    env[0] += 1.0
+    return data[0][s, a], data[1][s, a], 0, 0
+
+
+def test_transitions_computed_on_first_use_give_the_same_learning():
+    def provide(data, s, a):
+        known = data[2].copy()
+        known[s, a] = True
+        asked.append((s, a))
+        return (data[0], data[1], known)
+
+    results = []
+    for known in (np.ones((3, 3), bool), np.zeros((3, 3), bool)):
+        asked = []
+        q = np.zeros((3, 1, 3))
+        rng = np.random.default_rng(7)
+        stats = run_trials((_lazy_step, _reset, _observe), (REWARD, CODE, known), q, NEXT,
+                           initial=0, n_trials=200, max_steps=6, alpha=0.5, gamma=0.9,
+                           temperature=5.0, env_size=1, rng=rng, provide=provide)
+        results.append((q, stats.total_reward, stats.total_steps, rng.random(), len(asked)))
+    np.testing.assert_array_equal(results[0][0], results[1][0])
+    assert results[0][1:4] == results[1][1:4]
+    assert results[0][4] == 0 and 0 < results[1][4] <= 6  # each pair asked for once

@@ -45,6 +45,13 @@ class Task(ABC):
     def data(self, subset: ClosedSubset) -> tuple:
         """The arrays the kernels need for this generation's closed subset."""
 
+    def provide(self, data: tuple, s: int, a: int) -> tuple:
+        """The kernels' data with the transition (s, a) computed (see ``run_trials``).
+
+        Only a task whose step kernel can answer ``Outcome.MISSING`` needs this.
+        """
+        raise RuntimeError(f"{type(self).__name__} computes every transition in its kernel")
+
     def metrics(
         self, subset: ClosedSubset, q: np.ndarray, stats: LearningStats,
         rng: np.random.Generator,

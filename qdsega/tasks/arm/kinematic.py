@@ -336,7 +336,8 @@ class ArmKinematicTask(Task):
         data = self.data(subset)
         rng = np.random.default_rng(0)  # the arm's step draws nothing; the API wants one
         return [greedy_episode(self.kernels(), data, q, subset.next_state, initial=0,
-                               max_steps=self.greedy_steps, env0=np.array([phase]), rng=rng)
+                               max_steps=self.greedy_steps, env0=np.array([phase]), rng=rng,
+                               provide=self.provide)
                 for phase in self.evaluation_phases()]
 
     def metrics(self, subset: ClosedSubset, q: np.ndarray, stats: LearningStats,
