@@ -28,7 +28,7 @@ from qdsega.cli import (
 from qdsega.config import format_description, to_dict
 from qdsega.runner import Run, RunDirError, check_out_dir
 from qdsega.tasks.arm.config import DEFAULT_PRESET, PRESETS, ArmConfig
-from qdsega.tasks.arm.kinematic import ArmKinematicTask
+from qdsega.tasks.arm.kinematic import ArmKinematicTask, check_feasible
 
 #: The goal after the change: above and left of the orbit, outside the obstacle's sweep
 #: (0.2 .. 0.4 from the orbit's centre) and 0.64 from the old goal, so no action that ends
@@ -46,13 +46,14 @@ class ArmExperimentConfig:
 
     case: Literal["goal", "orbit"]
     seed: int = 0
-    backend: Literal["minimal"] = "minimal"
+    backend: Literal["minimal", "physics"] = "physics"
     generations_before: int = 30  # paper: 30 reproductions in the normal environment
     generations_after: int = 20  # paper: another 20 after the change
     trials: int = 1000  # paper: 1000 trials per learning dynamics
     new_goal: tuple[float, float] = DEFAULT_NEW_GOAL
     new_orbit: tuple[float, float, float] = DEFAULT_NEW_ORBIT
     preset: str = DEFAULT_PRESET
+    video: bool = False  # render the greedy episodes of the recorded generations
 
     @property
     def n_generations(self) -> int:
@@ -76,15 +77,29 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
     preset = PRESETS[cfg.preset]
     qd = dataclasses.replace(preset.qdsega, trials_per_generation=cfg.trials)
     arm_before, arm_after = cfg.arms()
+    if cfg.video and cfg.backend != "physics":
+        raise ValueError("--video renders the MuJoCo model: it needs --backend physics")
+    physics = None
+    if cfg.backend == "physics":
+        from qdsega.tasks.arm.physics import ArmPhysicsConfig, ArmPhysicsTask, TransitionCache
+
+        physics = ArmPhysicsConfig()
+        cache = TransitionCache(arm_before.n_links)  # moves do not depend on goal or orbit
+
+        def make(arm):
+            return ArmPhysicsTask(arm, physics, cache=cache)
+    else:
+        make = ArmKinematicTask
     try:
-        task_before = ArmKinematicTask(arm_before)
+        check_feasible(arm_before)
     except ValueError as err:
         raise ValueError(f"the preset's environment: {err}") from None
     try:
-        task_after = ArmKinematicTask(arm_after)
+        check_feasible(arm_after)
     except ValueError as err:
         flag = "--new-goal" if cfg.case == "goal" else "--new-orbit"
         raise ValueError(f"{flag}: {err}") from None
+    task_before, task_after = make(arm_before), make(arm_after)
     record = {
         "experiment": "arm_environment_change",
         "experiment_config": to_dict(cfg),
@@ -93,6 +108,7 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         "ga": to_dict(preset.ga),
         "arm_before": to_dict(arm_before),
         "arm_after": to_dict(arm_after),
+        "physics": to_dict(physics) if physics is not None else None,
         "seed": cfg.seed,
         "versions": versions(),
     }
@@ -102,8 +118,29 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         phase_for=lambda g: "before" if g <= cfg.generations_before else "after",
         n_generations=cfg.n_generations, qdsega=qd, ga=preset.ga, seed=cfg.seed,
         record_at={cfg.generations_before, cfg.n_generations},
-        label=f"arm {cfg.case} seed {cfg.seed}",
+        label=f"arm {cfg.case} seed {cfg.seed} ({cfg.backend})",
+        on_record=_video_hook(out) if cfg.video else None,
     )
+
+
+def _video_hook(out: Path):
+    """Renders the greedy episode of a recorded generation into ``videos/genNNN.mp4``."""
+
+    def render(generation: int, task, subset, q) -> None:
+        from qdsega.render import OffscreenRenderer, write_video
+        from qdsega.tasks.arm.kinematic import Outcome
+        from qdsega.tasks.arm.physics import episode_frames
+
+        episodes = task.greedy_episodes(subset, q)
+        chosen = next((e for e in episodes if e.outcome == Outcome.GOAL), episodes[0])
+        renderer = OffscreenRenderer(task.model)
+        try:
+            frames = episode_frames(task, subset, chosen, renderer, fps=30.0)
+        finally:
+            renderer.close()
+        write_video(out / "videos" / f"gen{generation:03d}.mp4", frames, fps=30.0)
+
+    return render
 
 
 def make_figures(out: Path, cfg: ArmExperimentConfig) -> list[Path]:
@@ -127,8 +164,9 @@ def parser() -> argparse.ArgumentParser:
                       description=__doc__.split("\n\n")[0])
     p.add_argument("--case", choices=("goal", "orbit"), required=True,
                    help="which change happens after --generations-before")
-    p.add_argument("--backend", choices=("minimal",), default="minimal",
-                   help="minimal = kinematic arm with ideal stepping motors (default)")
+    p.add_argument("--backend", choices=("minimal", "physics"), default="physics",
+                   help="physics = the MJCF arm in MuJoCo with position servos (default); "
+                        "minimal = the kinematic arm with ideal stepping motors")
     p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--out", type=Path, required=True, help="run directory (must be new, "
                    "or an unfinished run with --resume)")
@@ -144,6 +182,8 @@ def parser() -> argparse.ArgumentParser:
                    help=f"choices the paper leaves open (default {DEFAULT_PRESET}): " +
                    "; ".join(f"{k}: {v.summary}" for k, v in PRESETS.items()))
     p.add_argument("--resume", action="store_true", help="continue an unfinished run in --out")
+    p.add_argument("--video", action="store_true", help="render the greedy episodes of the "
+                   "generation before the change and of the last to videos/ (physics only)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     return p
 
@@ -153,7 +193,7 @@ def config_from_args(args: argparse.Namespace) -> ArmExperimentConfig:
         case=args.case, seed=args.seed, backend=args.backend,
         generations_before=args.generations_before, generations_after=args.generations_after,
         trials=args.trials, new_goal=args.new_goal, new_orbit=args.new_orbit,
-        preset=args.preset)
+        preset=args.preset, video=args.video)
 
 
 def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int:
@@ -171,6 +211,8 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
         print(format_description(run.qdsega, reasons, "qdsega"))
         print(format_description(run.ga, reasons, "ga"))
         print(format_description(run.task_for(1).config, reasons, "arm"))
+        if cfg.backend == "physics":
+            print(format_description(run.task_for(1).physics, reasons, "physics"))
     rows = run.run(resume=args.resume, stop_after=stop_after)
     if stop_after is not None and len(rows) < cfg.n_generations:
         return 0

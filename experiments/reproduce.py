@@ -222,7 +222,8 @@ def main(argv: list[str] | None = None) -> int:
                  for preset in args.presets for seed in args.seeds]
     if "arm" in args.experiments:
         jobs += [("arm", arm_run_dir(args.out, preset, case, seed),
-                  ["--case", case, "--seed", str(seed), "--preset", preset, *trials])
+                  ["--case", case, "--seed", str(seed), "--preset", preset, "--backend",
+                   "minimal", *trials])
                  for preset in args.presets for case in ARM_CASES for seed in args.seeds]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         futures = [pool.submit(_run, job) for job in jobs]

@@ -98,6 +98,8 @@ class Run:
     seed: int
     record_at: set[int] = field(default_factory=set)
     label: str = "run"
+    #: called as ``on_record(generation, task, subset, q)`` at the recorded generations
+    on_record: Callable[..., None] | None = None
 
     def _save_checkpoint(self, generation: int, population: np.ndarray,
                          rng: np.random.Generator, memory: Memory | None) -> None:
@@ -153,6 +155,8 @@ class Run:
                 write_json(self.out / "episodes" / f"gen{g:03d}.json",
                            {"generation": g, "phase": self.phase_for(g),
                             **task.record(gen.subset, gen.q)})
+                if self.on_record is not None:
+                    self.on_record(g, task, gen.subset, gen.q)
             population = reproduce(population, gen.individual_fitness(self.ga.duplicate_fitness),
                                    self.ga, task.alphabet_sizes, task.is_lethal, rng)
             memory = gen.memory() if self.qdsega.keep_q else None

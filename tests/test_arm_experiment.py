@@ -10,7 +10,8 @@ import pytest
 from experiments import arm_environment_change as exp
 from qdsega.io import read_csv, read_json, read_npz
 
-SMALL = ["--trials", "60", "--generations-before", "3", "--generations-after", "2", "--quiet"]
+SMALL = ["--trials", "60", "--generations-before", "3", "--generations-after", "2", "--quiet",
+         "--backend", "minimal"]
 
 
 def run(out: Path, *extra: str, stop_after=None) -> int:
@@ -121,10 +122,10 @@ def test_command_line_entry_point(tmp_path):
     out = tmp_path / "cli"
     cmd = [sys.executable, "-m", "experiments.arm_environment_change", "--case", "orbit",
            "--seed", "1", "--out", str(out), "--trials", "30", "--generations-before", "1",
-           "--generations-after", "1"]
+           "--generations-after", "1", "--backend", "minimal"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "generation   2 (after)" in done.stdout
-    bad = subprocess.run(cmd[:-6] + ["--new-orbit", "x,y,z"], capture_output=True, text=True,
+    bad = subprocess.run(cmd[:-8] + ["--new-orbit", "x,y,z"], capture_output=True, text=True,
                          timeout=300)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

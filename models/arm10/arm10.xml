@@ -18,14 +18,16 @@
       <!-- a capsule of 0.15 m along the link's x axis, radius 0.01 m (the minimal model's
            link_radius); 0.05 kg. Collides only with the obstacle (contype 1 / conaffinity 2
            against the obstacle's 2 / 1): links never collide with each other, as in the
-           minimal model. -->
+           minimal model. solref 0.004 s (twice the time step): a stiff contact, so a servo
+           pushing a light link into something does not sink it in (the default 0.02 s let
+           a link pass through a wall). -->
       <geom type="capsule" fromto="0 0 0 0.15 0 0" size="0.01" mass="0.05"
-            contype="1" conaffinity="2" rgba="0.25 0.45 0.85 1"/>
+            contype="1" conaffinity="2" solref="0.004 1" rgba="0.25 0.45 0.85 1"/>
     </default>
     <default class="arm_motor">
       <!-- the lower agents: position servos, kp [N m/rad], kv [N m s/rad]; see README.md for
            how the gains were chosen and measured. ctrlrange in radians (+-40 deg). -->
-      <position kp="800" kv="30" ctrlrange="-0.6981317 0.6981317" forcerange="-100 100"/>
+      <position kp="800" kv="30" ctrlrange="-0.6981317 0.6981317" forcerange="-40 40"/>
     </default>
   </default>
 
@@ -87,7 +89,18 @@
   </actuator>
 
   <sensor>
+    <!-- read by the lower agents: the tip, and each servo's force (saturation) -->
     <framepos name="tip_pos" objtype="site" objname="tip"/>
+    <actuatorfrc name="force1" actuator="motor1"/>
+    <actuatorfrc name="force2" actuator="motor2"/>
+    <actuatorfrc name="force3" actuator="motor3"/>
+    <actuatorfrc name="force4" actuator="motor4"/>
+    <actuatorfrc name="force5" actuator="motor5"/>
+    <actuatorfrc name="force6" actuator="motor6"/>
+    <actuatorfrc name="force7" actuator="motor7"/>
+    <actuatorfrc name="force8" actuator="motor8"/>
+    <actuatorfrc name="force9" actuator="motor9"/>
+    <actuatorfrc name="force10" actuator="motor10"/>
   </sensor>
 
   <keyframe>

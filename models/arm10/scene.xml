@@ -30,7 +30,7 @@
     <!-- a sphere of radius 0.1 m centred in the arm's plane: in that plane it is the paper's
          circular obstacle. contype 2 / conaffinity 1: it touches the links only. -->
     <body name="obstacle" mocap="true" pos="0.8 0.5 0.05">
-      <geom name="obstacle" type="sphere" size="0.1" contype="2" conaffinity="1"
+      <geom name="obstacle" type="sphere" size="0.1" contype="2" conaffinity="1" solref="0.004 1"
             rgba="0.85 0.3 0.2 0.8"/>
     </body>
     <!-- the goal: a flat disk of radius 0.1 m (paper), visual only -->

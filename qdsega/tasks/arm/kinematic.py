@@ -333,12 +333,22 @@ class ArmKinematicTask(Task):
         return (np.arange(n) + 0.5) * 2.0 * np.pi / n
 
     def greedy_episodes(self, subset: ClosedSubset, q: np.ndarray) -> list[Episode]:
-        data = self.data(subset)
         rng = np.random.default_rng(0)  # the arm's step draws nothing; the API wants one
-        return [greedy_episode(self.kernels(), data, q, subset.next_state, initial=0,
+        # data is fetched per episode: a backend that computes transitions on first use
+        # returns new arrays after each
+        return [greedy_episode(self.kernels(), self.data(subset), q, subset.next_state, initial=0,
                                max_steps=self.greedy_steps, env0=np.array([phase]), rng=rng,
                                provide=self.provide)
                 for phase in self.evaluation_phases()]
+
+    def end_pose(self, subset: ClosedSubset, s: int, a: int, phase0: float) -> np.ndarray:
+        """Joint angles where the move (s, a) from obstacle phase ``phase0`` ended."""
+        q0 = self.angles(subset.states[s])
+        q1 = self.angles(subset.states[subset.next_state[a]])
+        _, t_end, _, _ = move(q0, q1, phase0, self._params)
+        out = np.empty_like(q0)
+        pose_at(q0, q1, self.config.joint_speed, t_end, out)
+        return out
 
     def metrics(self, subset: ClosedSubset, q: np.ndarray, stats: LearningStats,
                 rng: np.random.Generator) -> dict[str, Any]:
@@ -364,10 +374,8 @@ class ArmKinematicTask(Task):
         if chosen.outcome != Outcome.STEP_LIMIT and len(path) > 1:
             # the last step ended early (goal reached on the way, or a touch): draw the arm
             # where it was at that moment, not at the target it never reached
-            q0, q1 = poses[-2], poses[-1]
-            _, t_end, _, _ = move(q0, q1, chosen.env[-2, 0], self._params)
-            poses[-1] = np.empty_like(q0)
-            pose_at(q0, q1, self.config.joint_speed, t_end, poses[-1])
+            poses[-1] = self.end_pose(subset, path[-2], int(chosen.actions[-1]),
+                                      float(chosen.env[-2, 0]))
         return {
             "episode": episode_summary(chosen),
             "poses_genes": subset.states[path].tolist(),

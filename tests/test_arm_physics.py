@@ -1,0 +1,224 @@
+"""The MJCF arm, its position servos as lower agents, and the cached physics backend."""
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from qdsega.layered import LowerAgentReason, Outcome
+from qdsega.tasks.arm.config import ArmConfig
+from qdsega.tasks.arm.kinematic import joint_positions, obstacle_clearance
+from qdsega.tasks.arm.physics import (
+    MODEL_DIR,
+    ArmPhysicsConfig,
+    ArmPhysicsTask,
+    TransitionSimulator,
+    compile_scene,
+    follow,
+    ramp,
+    read_environment,
+    scene,
+)
+
+CFG = ArmConfig()
+
+
+@pytest.fixture(scope="module")
+def task():
+    return ArmPhysicsTask(CFG)
+
+
+def test_both_files_compile_and_everything_is_named():
+    robot = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "arm10.xml"))
+    world = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
+    assert robot.njnt == 10 and robot.nu == 10
+    for m in (robot, world):
+        for kind, count in (("joint", m.njnt), ("actuator", m.nu), ("geom", m.ngeom),
+                            ("site", m.nsite), ("body", m.nbody)):
+            names = [getattr(m, kind)(i).name for i in range(count)]
+            assert all(names[1 if kind == "body" else 0:]), f"an unnamed {kind}"
+    assert world.body("obstacle").mocapid[0] >= 0
+    assert world.site("goal") is not None and world.camera("top") is not None
+
+
+def test_two_seconds_of_deterministic_control_raise_no_warning():
+    m = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
+    runs = []
+    for _ in range(2):
+        d = mujoco.MjData(m)
+        for _ in range(int(2.0 / m.opt.timestep)):
+            d.ctrl[:] = 0.6 * np.sin(2 * np.pi * 0.5 * d.time + np.arange(10))
+            mujoco.mj_step(m, d)
+        assert d.warning.number.sum() == 0
+        runs.append(d.qpos.copy())
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_physics_tip_equals_the_minimal_kinematics():
+    m = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        q = rng.uniform(-math.radians(40), math.radians(40), size=10)
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        np.testing.assert_allclose(d.site_xpos[m.site("tip").id][:2],
+                                   joint_positions(q, 0.15)[-1], atol=1e-12)
+
+
+def test_a_ramp_reaches_its_target_within_the_timeout(task):
+    q0 = np.zeros(10)
+    q1 = np.full(10, math.radians(40))
+    tr = task.simulator.simulate(q0[None], q1[None])[0]
+    ramp_time = math.radians(40) / CFG.joint_speed
+    assert tr.reason == LowerAgentReason.REACHED
+    assert ramp_time <= tr.duration <= ramp_time + task.physics.settle_timeout_s
+    np.testing.assert_allclose(tr.angles[-1], q1, atol=math.radians(0.5))
+    # the servos follow the ramp without overshooting the tolerance
+    assert np.all(tr.angles <= q1 + math.radians(task.physics.tolerance_deg))
+
+
+def test_moves_do_not_depend_on_their_batch(task):
+    rng = np.random.default_rng(3)
+    q0 = task.angles(rng.integers(0, 9, (6, 10)))
+    q1 = task.angles(rng.integers(0, 9, (6, 10)))
+    together = task.simulator.simulate(q0, q1)
+    for i in (0, 5):
+        alone = task.simulator.simulate(q0[i:i + 1], q1[i:i + 1])[0]
+        np.testing.assert_array_equal(alone.angles, together[i].angles)
+        assert alone.duration == together[i].duration
+
+
+def test_contact_test_agrees_with_mujoco_collision():
+    m = compile_scene(scene(CFG))
+    d = mujoco.MjData(m)
+    mocap = m.body("obstacle").mocapid[0]
+    rng = np.random.default_rng(1)
+    agree = 0
+    for _ in range(600):
+        q = rng.uniform(-math.radians(40), math.radians(40), size=10)
+        ox, oy = rng.uniform(-0.3, 1.3, size=2)
+        d.qpos[:] = q
+        d.mocap_pos[mocap] = [ox, oy, 0.05]
+        mujoco.mj_forward(m, d)
+        clearance = obstacle_clearance(q, 0.15, 0.01, 0.1, ox, oy)
+        if abs(clearance) < 1e-6:
+            continue
+        touching = any({m.geom(c.geom1).name, m.geom(c.geom2).name} & {"obstacle"}
+                       for c in d.contact[:d.ncon]) and d.ncon > 0
+        assert touching == (clearance < 0)
+        agree += 1
+    assert agree > 500
+
+
+def test_the_obstacle_on_a_link_gives_the_contact_and_the_penalty(task):
+    # MuJoCo sees the contact ...
+    m, d = task.model, mujoco.MjData(task.model)
+    d.mocap_pos[m.body("obstacle").mocapid[0]] = [0.45, 0.05, 0.05]  # over link 3
+    mujoco.mj_forward(m, d)
+    assert d.ncon > 0
+    # ... and the backend's step returns the penalty for an obstacle there
+    prm = task._params.copy()
+    prm[3], prm[4], prm[5] = 0.45, 0.35, 0.30  # an orbit whose bottom lies on link 3
+    q = np.zeros(10)
+    tr = task.simulator.simulate(q[None], q[None])[0]
+    start, length = np.array([0]), np.array([tr.times.size])
+    code, _ = follow(0, start, length, tr.times, tr.angles.astype(np.float32), -np.pi / 2, prm)
+    assert code == 1
+
+
+def test_a_joint_pushed_against_a_wall_fails_with_the_lower_agents_penalty():
+    # the obstacle sphere held still at (0.8, 0.5) as a fixed wall, colliding in the moves:
+    # joint 1 turning the straight arm to +40 deg meets it at about 30 deg
+    sim = TransitionSimulator(compile_scene(scene(CFG)), CFG, ArmPhysicsConfig())
+    wall = sim.model.geom("obstacle").id
+    sim.model.geom_contype[wall], sim.model.geom_conaffinity[wall] = 2, 1
+    q1 = np.zeros(10)
+    q1[0] = math.radians(40)
+    tr = sim.simulate(np.zeros((1, 10)), q1[None])[0]
+    assert tr.reason == LowerAgentReason.SATURATED  # the servo sits at its force limit
+    assert math.radians(25) < tr.angles[-1, 0] < math.radians(35)
+    ramp_time = math.radians(40) / CFG.joint_speed
+    assert tr.duration == pytest.approx(ramp_time + ArmPhysicsConfig().settle_timeout_s, abs=0.01)
+
+
+def test_environment_changes_go_through_pymjcf():
+    arm = dataclasses.replace(CFG, goal_center=(0.1, 0.9), orbit_center=(0.4, 0.6),
+                              orbit_radius=0.25)
+    env = read_environment(compile_scene(scene(arm)))
+    assert env["goal_center"] == pytest.approx((0.1, 0.9))
+    assert env["orbit_center"] == pytest.approx((0.4, 0.6)) and env["orbit_radius"] == 0.25
+
+
+def test_cached_moves_chain_like_one_continuous_simulation(task):
+    """A chain of cached moves against one MuJoCo run of the same actions, obstacle moving.
+
+    Continuous: each move's ramp starts from the previous target while the arm is wherever
+    the last move left it (within tolerance, not quite at rest), the obstacle a mocap body
+    on its orbit, contacts from MuJoCo. Cached: every move from rest at its start state.
+    Accepted: tips within 3 mm at each move's end; the same touching verdict except where
+    the continuous run's closest approach is within 3 mm of touching.
+    """
+    m = task.model
+    d = mujoco.MjData(m)
+    mocap = m.body("obstacle").mocapid[0]
+    omega, w_obs = CFG.joint_speed, CFG.obstacle_speed
+    rng = np.random.default_rng(5)
+    checked = 0
+    for _ in range(6):
+        genes = rng.integers(0, 9, size=(4, 10))
+        genes = genes[~task.is_lethal(genes)]
+        path = [np.full(10, 4)] + list(genes)
+        phase = rng.random() * 2 * np.pi
+        mujoco.mj_resetData(m, d)
+        t_global = 0.0
+        for g0, g1 in zip(path[:-1], path[1:], strict=True):
+            q0, q1 = task.angles(g0), task.angles(g1)
+            # cached
+            tr = task.simulator.simulate(q0[None], q1[None])[0]
+            start, length = np.array([0]), np.array([tr.times.size])
+            code, _ = follow(0, start, length, tr.times, tr.angles.astype(np.float32),
+                             phase, task._params)
+            # continuous, for as long as the cached move took
+            touched, closest = False, np.inf
+            t0 = d.time
+            while d.time - t0 < tr.duration - 1e-9:
+                d.ctrl[:] = ramp(q0, q1, omega, np.array([d.time - t0]))[0]
+                ph = phase + w_obs * (d.time - t0)
+                d.mocap_pos[mocap] = [CFG.orbit_center[0] + CFG.orbit_radius * np.cos(ph),
+                                      CFG.orbit_center[1] + CFG.orbit_radius * np.sin(ph), 0.05]
+                mujoco.mj_step(m, d)
+                mujoco.mj_forward(m, d)
+                closest = min(closest, obstacle_clearance(d.qpos, 0.15, 0.01, 0.1,
+                                                          *d.mocap_pos[mocap][:2]))
+                if d.ncon > 0:
+                    touched = True
+                    break
+            cached_touch = code == 1
+            if abs(closest) > 3e-3 or touched == cached_touch:
+                assert touched == cached_touch
+            if touched or cached_touch:
+                break
+            tip_cont = d.site_xpos[m.site("tip").id][:2]
+            tip_cached = joint_positions(tr.angles[-1], 0.15)[-1]
+            assert np.linalg.norm(tip_cont - tip_cached) < 3e-3
+            phase += w_obs * tr.duration
+            t_global += tr.duration
+            checked += 1
+    assert checked >= 5
+
+
+def test_backend_learns_through_the_same_interface(task):
+    from qdsega.config import GAConfig, QDSEGAConfig
+    from qdsega.ga import initial_population
+    from qdsega.upper_agent import learn_generation
+
+    rng = np.random.default_rng(0)
+    ga = GAConfig(population_size=20)
+    pop = initial_population(ga, task.alphabet_sizes, task.is_lethal, rng)
+    gen = learn_generation(task, pop, QDSEGAConfig(trials_per_generation=30), rng)
+    assert gen.stats.n_trials == 30
+    assert gen.stats.outcome_counts[Outcome.LOWER_AGENT_PENALTY] == 0  # free space: all reach
+    assert len(task.cache.index) > 0

@@ -1,0 +1,43 @@
+"""Headless rendering (EGL, or OSMesa as fallback) and videos written and read back."""
+
+import mujoco
+import numpy as np
+
+from experiments import arm_environment_change as exp
+from qdsega.io import read_csv, read_json
+from qdsega.render import OffscreenRenderer, read_video, write_video
+from qdsega.tasks.arm.physics import MODEL_DIR
+
+
+def test_a_frame_is_not_blank_and_a_video_reads_back(tmp_path):
+    m = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
+    d = mujoco.MjData(m)
+    renderer = OffscreenRenderer(m, 320, 240)
+    frames = []
+    for k in range(12):
+        d.qpos[:] = 0.05 * k
+        mujoco.mj_forward(m, d)
+        frames.append(renderer.render(d))
+    renderer.close()
+    first = frames[0]
+    assert first.shape == (240, 320, 3) and first.dtype == np.uint8
+    assert first.std() > 5  # floor, arm, obstacle and goal: not one flat colour
+    assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).sum() > 0  # the arm moved
+    path = write_video(tmp_path / "clip.mp4", frames, fps=12)
+    back = read_video(path)
+    assert back.shape == (12, 240, 320, 3)
+    assert np.abs(back.astype(float) - np.array(frames, dtype=float)).mean() < 12  # lossy codec
+
+
+def test_physics_run_end_to_end_with_video(tmp_path):
+    out = tmp_path / "phys"
+    assert exp.main(["--case", "orbit", "--seed", "0", "--out", str(out), "--trials", "20",
+                     "--generations-before", "1", "--generations-after", "1", "--backend",
+                     "physics", "--video", "--quiet"]) == 0
+    rows = read_csv(out / "metrics.csv")
+    assert len(rows) == 2 and "lower_agent_penalty_rate" in rows[0]
+    config = read_json(out / "config.json")
+    assert config["experiment_config"]["backend"] == "physics" and config["physics"]
+    for g in (1, 2):
+        video = out / "videos" / f"gen{g:03d}.mp4"
+        assert read_video(video).shape[1:] == (480, 640, 3)
