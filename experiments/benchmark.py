@@ -61,30 +61,110 @@ def bench_legged(preset: str, seed: int) -> dict:
             "cold_wall_s": round(cold, 2), "warm_wall_s": round(warm, 2), "target_wall_s": 180}
 
 
+def bench_arm_physics_rates(n_moves: int = 256, frames: int = 120) -> dict:
+    """mj_step rate of the transition evaluation against plain mujoco.rollout; render FPS."""
+    import mujoco
+    import numpy as np
+    from mujoco import rollout
+
+    from qdsega.render import OffscreenRenderer
+    from qdsega.tasks.arm.config import ArmConfig
+    from qdsega.tasks.arm.physics import ArmPhysicsTask, ramp
+
+    task = ArmPhysicsTask(ArmConfig())
+    sim = task.simulator
+    rng = np.random.default_rng(0)
+    q0 = task.angles(rng.integers(0, 9, (n_moves, 10)))
+    q1 = task.angles(rng.integers(0, 9, (n_moves, 10)))
+    out = {"benchmark": "arm physics: transition evaluation and rendering",
+           "nthread": sim.config.nthread, "moves": n_moves}
+    for batch in (1, 64):
+        sim.simulate(q0[:batch], q1[:batch])  # warm the thread pool
+        sim.mj_steps = 0
+        start = time.perf_counter()
+        for i in range(0, n_moves, batch):
+            sim.simulate(q0[i:i + batch], q1[i:i + batch])
+        ours = sim.mj_steps / (time.perf_counter() - start)
+        # plain rollout: the same initial states, controls and step counts
+        omega = task.config.joint_speed
+        steps = raw = 0
+        start = time.perf_counter()
+        for i in range(0, n_moves, batch):
+            a, b = q0[i:i + batch], q1[i:i + batch]
+            n = int(np.ceil((np.abs(b - a).max() / omega + sim.config.first_settle_s)
+                            / sim.dt)) + 1
+            t = np.arange(n) * sim.dt
+            control = np.stack([ramp(x, y, omega, t) for x, y in zip(a, b, strict=True)])
+            initial = np.stack([sim.initial_state(x) for x in a])
+            rollout.rollout(sim.model, sim.datas, initial, control, nstep=n,
+                            persistent_pool=True)
+            steps += n * len(a)
+        raw = steps / (time.perf_counter() - start)
+        out[f"batch{batch}_mj_steps_per_s"] = round(ours)
+        out[f"batch{batch}_rollout_mj_steps_per_s"] = round(raw)
+        out[f"batch{batch}_ratio"] = round(ours / raw, 3)
+    renderer = OffscreenRenderer(task.model, 640, 480)
+    data = mujoco.MjData(task.model)
+    mujoco.mj_forward(task.model, data)
+    renderer.render(data)
+    start = time.perf_counter()
+    for k in range(frames):
+        data.qpos[:] = 0.01 * k
+        mujoco.mj_forward(task.model, data)
+        renderer.render(data)
+    out["render_fps_640x480"] = round(frames / (time.perf_counter() - start), 1)
+    out["render_backend"] = renderer.backend
+    renderer.close()
+    return out
+
+
+def bench_arm_physics(case: str, preset: str, seed: int) -> dict:
+    argv = ["--case", case, "--preset", preset, "--seed", str(seed), "--backend", "physics",
+            "--quiet"]
+    work = Path(tempfile.mkdtemp(prefix="qdsega-bench-"))
+    try:
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", arm.__name__, *argv, "--out", str(work / "run")],
+                       check=True)
+        wall = time.perf_counter() - start
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return {"benchmark": "arm paper scale, physics backend", "case": case, "preset": preset,
+            "seed": seed, "generations": 50, "trials_per_generation": 1000,
+            "cold_wall_s": round(wall, 1), "target_wall_s": 600}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = OneLineParser(prog="python -m experiments.benchmark", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("runs/benchmark"))
-    p.add_argument("--which", default="arm,legged", help="comma-separated: arm, legged")
+    p.add_argument("--which", default="arm,legged,physics-rates",
+                   help="comma-separated: arm, legged, physics-rates, arm-physics (the last "
+                        "runs a paper-scale physics experiment, about 10 minutes)")
     p.add_argument("--case", choices=("goal", "orbit"), default="goal")
     p.add_argument("--preset", choices=("paper", "selective"), default="paper")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     which = [w for w in args.which.split(",") if w]
-    if not which or any(w not in ("arm", "legged") for w in which):
-        p.error(f"--which takes arm and/or legged, got {args.which!r}")
+    known = ("arm", "legged", "physics-rates", "arm-physics")
+    if not which or any(w not in known for w in which):
+        p.error(f"--which takes {', '.join(known)}, got {args.which!r}")
     result = {"machine": {"cpus": os.cpu_count(), "processor": platform.processor()},
               "versions": versions()}
     if "arm" in which:
         result["arm"] = bench_arm(args.case, args.preset, args.seed)
     if "legged" in which:
         result["legged"] = bench_legged(args.preset, args.seed)
+    if "physics-rates" in which:
+        result["physics_rates"] = bench_arm_physics_rates()
+    if "arm-physics" in which:
+        result["arm_physics"] = bench_arm_physics(args.case, args.preset, args.seed)
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / "benchmark.json", result)
     for name, r in result.items():
         if name in ("machine", "versions"):
             continue
-        print(f"{r['benchmark']}: cold {r['cold_wall_s']} s, warm {r['warm_wall_s']} s "
-              f"(target <= {r['target_wall_s']} s) on {os.cpu_count()} cores")
+        print(f"{r['benchmark']}: " + ", ".join(f"{k} {v}" for k, v in r.items()
+                                                 if k != "benchmark"))
     return 0
 
 

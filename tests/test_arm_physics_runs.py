@@ -1,4 +1,4 @@
-"""Headless rendering (EGL, or OSMesa as fallback) and videos written and read back."""
+"""Headless rendering (EGL, or OSMesa as fallback), videos, and physics runs end to end."""
 
 import mujoco
 import numpy as np
@@ -41,3 +41,19 @@ def test_physics_run_end_to_end_with_video(tmp_path):
     for g in (1, 2):
         video = out / "videos" / f"gen{g:03d}.mp4"
         assert read_video(video).shape[1:] == (480, 640, 3)
+
+
+def test_physics_resume_equals_uninterrupted(tmp_path):
+    # the cache of moves starts empty after a resume: results must not depend on it
+    args = ["--case", "goal", "--seed", "4", "--trials", "25", "--generations-before", "2",
+            "--generations-after", "1", "--backend", "physics", "--preset", "selective",
+            "--quiet"]
+    exp.main([*args, "--out", str(tmp_path / "whole")])
+    exp.main([*args, "--out", str(tmp_path / "killed")], stop_after=1)
+    exp.main([*args, "--out", str(tmp_path / "killed"), "--resume"])
+
+    def rows(name):
+        return [{k: v for k, v in r.items() if k != "wall_s"}
+                for r in read_csv(tmp_path / name / "metrics.csv")]
+
+    assert rows("killed") == rows("whole")
