@@ -22,32 +22,44 @@ def column(rows: list[dict[str, str]], name: str) -> np.ndarray:
     return np.array([float(r[name]) for r in rows])
 
 
-def plot_gain(runs: dict[str, list[dict[str, str]]], *, change_after: int, path: Path | None,
-              title: str, ax: plt.Axes | None = None, mean: bool = False) -> Path | None:
-    """Gain per generation of several runs (thin) and, with ``mean``, their mean (thick)."""
-    own = ax is None
-    if own:
-        fig, ax = plt.subplots(figsize=(7, 4))
+def _plot_runs(ax: plt.Axes, runs: dict[str, list[dict[str, str]]], name: str,
+               mean: bool) -> None:
+    """Column ``name`` of every run over generations (thin with ``mean``) and their mean."""
     curves = []
     for label, rows in runs.items():
-        g, gain = column(rows, "generation"), column(rows, "gain")
-        curves.append(gain)
-        ax.plot(g, gain, lw=1.0 if mean else 1.6, alpha=0.55 if mean else 1.0, label=label)
+        values = column(rows, name)
+        curves.append(values)
+        ax.plot(column(rows, "generation"), values, lw=1.0 if mean else 1.6,
+                alpha=0.55 if mean else 1.0, label=label)
     if mean and curves:
         n = min(len(c) for c in curves)
         ax.plot(np.arange(1, n + 1), np.mean([c[:n] for c in curves], axis=0), color="k",
                 lw=2.4, label="mean")
-    ax.axhline(0.0, color="0.6", lw=0.8)
-    ax.axvline(change_after + 0.5, color="tab:red", ls="--", lw=1.0, label="change")
+
+
+def _finish(ax: plt.Axes, fig, path: Path | None, *, ylabel: str, title: str) -> Path | None:
     ax.set_xlabel("generation")
-    ax.set_ylabel("gain (total reward / total steps)")
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.legend(fontsize=7, ncol=2)
-    if own:
-        fig.tight_layout()
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-    return Path(path) if path is not None else None
+    if fig is None:
+        return None
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_gain(runs: dict[str, list[dict[str, str]]], *, change_after: int, path: Path | None,
+              title: str, ax: plt.Axes | None = None, mean: bool = False) -> Path | None:
+    """Gain per generation of several runs and, with ``mean``, their mean (Fig. 11)."""
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7, 4))
+    _plot_runs(ax, runs, "gain", mean)
+    ax.axhline(0.0, color="0.6", lw=0.8)
+    ax.axvline(change_after + 0.5, color="tab:red", ls="--", lw=1.0, label="change")
+    return _finish(ax, fig, path, ylabel="gain (total reward / total steps)", title=title)
 
 
 def _draw_arm_record(ax: plt.Axes, record: dict) -> None:
@@ -90,32 +102,15 @@ def plot_distance(
     title: str = "Legged robot: distance per step of the greedy trial",
 ) -> Path | None:
     """Greedy distance per step over generations, with the model's optimum of each body."""
-    own = ax is None
-    if own:
+    fig = None
+    if ax is None:
         fig, ax = plt.subplots(figsize=(8, 4))
-    curves = []
-    for label, rows in runs.items():
-        g = column(rows, "generation")
-        d = column(rows, "distance_per_step")
-        curves.append(d)
-        ax.plot(g, d, lw=1.0 if mean else 1.5, alpha=0.55 if mean else 1.0, label=label)
-    if mean and curves:
-        n = min(len(c) for c in curves)
-        ax.plot(np.arange(1, n + 1), np.mean([c[:n] for c in curves], axis=0), color="k", lw=2.4,
-                label="mean")
+    _plot_runs(ax, runs, "distance_per_step", mean)
     rows = next(iter(runs.values()))
     ax.plot(column(rows, "generation"), column(rows, "optimal_distance_per_step"), "--",
             color="tab:red", lw=1.2, label="optimum of the body")
     ax.axvline(change_after + 0.5, color="0.4", ls=":", lw=1.0, label="legs break")
-    ax.set_xlabel("generation")
-    ax.set_ylabel("distance per step [m]")
-    ax.set_title(title)
-    ax.legend(fontsize=7, ncol=2)
-    if own:
-        fig.tight_layout()
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-    return Path(path) if path is not None else None
+    return _finish(ax, fig, path, ylabel="distance per step [m]", title=title)
 
 
 def plot_tracks(records: list[Path], path: Path) -> Path:
