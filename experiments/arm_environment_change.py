@@ -127,8 +127,8 @@ def _video_hook(out: Path):
     """Renders the greedy episode of a recorded generation into ``videos/genNNN.mp4``."""
 
     def render(generation: int, task, subset, q) -> None:
+        from qdsega.layered import Outcome
         from qdsega.render import OffscreenRenderer, write_video
-        from qdsega.tasks.arm.kinematic import Outcome
         from qdsega.tasks.arm.physics import episode_frames
 
         episodes = task.greedy_episodes(subset, q)
