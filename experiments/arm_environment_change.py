@@ -23,9 +23,9 @@ from qdsega.cli import (
     float_tuple,
     non_negative_int,
     positive_int,
-    versions,
+    run_record,
 )
-from qdsega.config import format_description, to_dict
+from qdsega.config import format_description
 from qdsega.runner import Run, RunDirError, check_out_dir
 from qdsega.tasks.arm.config import DEFAULT_PRESET, PRESETS, ArmConfig
 from qdsega.tasks.arm.kinematic import ArmKinematicTask, check_feasible
@@ -100,24 +100,12 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         flag = "--new-goal" if cfg.case == "goal" else "--new-orbit"
         raise ValueError(f"{flag}: {err}") from None
     task_before, task_after = make(arm_before), make(arm_after)
-    record = {
-        "experiment": "arm_environment_change",
-        "experiment_config": to_dict(cfg),
-        "preset": {"name": preset.name, "summary": preset.summary, "reasons": preset.reasons},
-        "qdsega": to_dict(qd),
-        "ga": to_dict(preset.ga),
-        "arm_before": to_dict(arm_before),
-        "arm_after": to_dict(arm_after),
-        "physics": to_dict(physics) if physics is not None else None,
-        "seed": cfg.seed,
-        "versions": versions(),
-    }
-    return Run(
-        out=out, record=record,
-        task_for=lambda g: task_before if g <= cfg.generations_before else task_after,
-        phase_for=lambda g: "before" if g <= cfg.generations_before else "after",
-        n_generations=cfg.n_generations, qdsega=qd, ga=preset.ga, seed=cfg.seed,
-        record_at={cfg.generations_before, cfg.n_generations},
+    record = run_record("arm_environment_change", cfg, preset, qd, cfg.seed,
+                        arm_before=arm_before, arm_after=arm_after, physics=physics)
+    return Run.with_change(
+        before=task_before, after=task_after, generations_before=cfg.generations_before,
+        n_generations=cfg.n_generations, out=out, record=record, qdsega=qd, ga=preset.ga,
+        seed=cfg.seed, record_at={cfg.generations_before, cfg.n_generations},
         label=f"arm {cfg.case} seed {cfg.seed} ({cfg.backend})",
         on_record=_video_hook(out) if cfg.video else None,
     )

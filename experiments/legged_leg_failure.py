@@ -17,8 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from qdsega.cli import OneLineParser, fail, non_negative_int, positive_int, versions
-from qdsega.config import format_description, to_dict
+from qdsega.cli import OneLineParser, fail, non_negative_int, positive_int, run_record
+from qdsega.config import format_description
 from qdsega.runner import Run, RunDirError, check_out_dir
 from qdsega.tasks.legged.config import DEFAULT_PRESET, PRESETS, parse_legs
 from qdsega.tasks.legged.minimal import LeggedMinimalTask
@@ -61,24 +61,14 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
     if min(broken.working_per_side) == 0:
         raise ValueError(f"--broken-legs {','.join(map(str, cfg.broken_legs))} leaves a side "
                          "without a working leg: the robot cannot stand")
-    record = {
-        "experiment": "legged_leg_failure",
-        "experiment_config": to_dict(cfg),
-        "preset": {"name": preset.name, "summary": preset.summary, "reasons": preset.reasons},
-        "qdsega": to_dict(qd),
-        "ga": to_dict(preset.ga),
-        "legged": to_dict(preset.legged),
-        "optimal_distance_per_step": {"intact": intact.optimal_distance_per_step(),
-                                      "broken": broken.optimal_distance_per_step()},
-        "seed": cfg.seed,
-        "versions": versions(),
-    }
-    return Run(
-        out=out, record=record,
-        task_for=lambda g: intact if g <= cfg.generations_before else broken,
-        phase_for=lambda g: "before" if g <= cfg.generations_before else "after",
-        n_generations=cfg.n_generations, qdsega=qd, ga=preset.ga, seed=cfg.seed,
-        record_at=cfg.recorded_generations(), label=f"legged seed {cfg.seed}",
+    record = run_record(
+        "legged_leg_failure", cfg, preset, qd, cfg.seed, legged=preset.legged,
+        optimal_distance_per_step={"intact": intact.optimal_distance_per_step(),
+                                   "broken": broken.optimal_distance_per_step()})
+    return Run.with_change(
+        before=intact, after=broken, generations_before=cfg.generations_before,
+        n_generations=cfg.n_generations, out=out, record=record, qdsega=qd, ga=preset.ga,
+        seed=cfg.seed, record_at=cfg.recorded_generations(), label=f"legged seed {cfg.seed}",
     )
 
 

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import sys
 from importlib import metadata
-from typing import NoReturn
+from typing import Any, NoReturn
 
 
 class UsageError(ValueError):
@@ -60,6 +61,24 @@ def non_negative_int(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
     return value
+
+
+def run_record(experiment: str, cfg: Any, preset: Any, qdsega: Any, seed: int,
+               **task_sections: Any) -> dict[str, Any]:
+    """The ``config.json`` of a run: experiment arguments, the preset and its reasons, the
+    algorithm's and the task's configuration, the seed and the package versions."""
+    from qdsega.config import to_dict
+
+    return {
+        "experiment": experiment,
+        "experiment_config": to_dict(cfg),
+        "preset": {"name": preset.name, "summary": preset.summary, "reasons": preset.reasons},
+        "qdsega": to_dict(qdsega),
+        "ga": to_dict(preset.ga),
+        **{k: (to_dict(v) if dataclasses.is_dataclass(v) else v) for k, v in task_sections.items()},
+        "seed": seed,
+        "versions": versions(),
+    }
 
 
 def versions() -> dict[str, str]:

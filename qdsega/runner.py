@@ -101,6 +101,14 @@ class Run:
     #: called as ``on_record(generation, task, subset, q)`` at the recorded generations
     on_record: Callable[..., None] | None = None
 
+    @classmethod
+    def with_change(cls, *, before: Task, after: Task, generations_before: int,
+                    n_generations: int, **kwargs: Any) -> Run:
+        """A run whose environment (or body) changes once, after ``generations_before``."""
+        return cls(task_for=lambda g: before if g <= generations_before else after,
+                   phase_for=lambda g: "before" if g <= generations_before else "after",
+                   n_generations=n_generations, **kwargs)
+
     def _save_checkpoint(self, generation: int, population: np.ndarray,
                          rng: np.random.Generator, memory: Memory | None) -> None:
         arrays: dict[str, np.ndarray] = {
