@@ -16,7 +16,6 @@ only fail on a target outside the joint's range), MuJoCo position actuators in p
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from enum import IntEnum
 
 
@@ -38,24 +37,4 @@ class LowerAgentReason(IntEnum):
     OUT_OF_RANGE = 1  # the desired state lies outside the actuator's range
     TIMEOUT = 2  # not within tolerance (and at rest) before the timeout: blocked, too slow
     SATURATED = 3  # the actuator sat at its force limit without getting there
-    DIVERGED = 4  # the simulation went non-finite or raised a warning
-
-
-@dataclass(frozen=True)
-class LowerAgentReport:
-    """One lower agent's answer to a desired state."""
-
-    actuator: int
-    reason: LowerAgentReason
-
-    @property
-    def reached(self) -> bool:
-        return self.reason == LowerAgentReason.REACHED
-
-
-def first_failure(reports: list[LowerAgentReport]) -> LowerAgentReport | None:
-    """The report the upper agent acts on: the first lower agent that failed, if any."""
-    for report in reports:
-        if not report.reached:
-            return report
-    return None
+    DIVERGED = 4  # the simulation went non-finite
