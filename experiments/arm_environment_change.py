@@ -23,9 +23,10 @@ from qdsega.cli import (
     float_tuple,
     non_negative_int,
     positive_int,
+    print_configuration,
+    run_and_report,
     run_record,
 )
-from qdsega.config import format_description
 from qdsega.runner import Run, RunDirError, check_out_dir
 from qdsega.tasks.arm.config import DEFAULT_PRESET, PRESETS, ArmConfig
 from qdsega.tasks.arm.kinematic import ArmKinematicTask, check_feasible
@@ -193,26 +194,21 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
     except (ValueError, RunDirError) as err:
         fail(str(err), prog=parser().prog)
     if not args.quiet:
-        print(f"arm experiment, case {cfg.case}, preset {cfg.preset}, seed {cfg.seed}, "
-              f"out {args.out}")
-        reasons = PRESETS[cfg.preset].reasons
-        print(format_description(run.qdsega, reasons, "qdsega"))
-        print(format_description(run.ga, reasons, "ga"))
-        print(format_description(run.task_for(1).config, reasons, "arm"))
+        sections = {"qdsega": run.qdsega, "ga": run.ga, "arm": run.task_for(1).config}
         if cfg.backend == "physics":
-            print(format_description(run.task_for(1).physics, reasons, "physics"))
-    rows = run.run(resume=args.resume, stop_after=stop_after)
-    if stop_after is not None and len(rows) < cfg.n_generations:
-        return 0
-    make_figures(args.out, cfg)
-    if not args.quiet:
-        b = cfg.generations_before
-        for row in rows:
-            g = int(row["generation"])
-            if g in (b, b + 1, b + 2, b + 5, cfg.n_generations):
-                print(f"  generation {g:3d} ({row['phase']}): gain {float(row['gain']):+.3f}, "
-                      f"actions {row['n_actions']}, success {float(row['success_rate']):.2f}")
-    return 0
+            sections["physics"] = run.task_for(1).physics
+        print_configuration(f"arm experiment, case {cfg.case}, preset {cfg.preset}, seed "
+                            f"{cfg.seed}, out {args.out}", PRESETS[cfg.preset].reasons, sections)
+
+    def format_row(row: dict) -> str:
+        return (f"gain {float(row['gain']):+.3f}, actions {row['n_actions']}, success "
+                f"{float(row['success_rate']):.2f}")
+
+    b = cfg.generations_before
+    return run_and_report(run, resume=args.resume, stop_after=stop_after, quiet=args.quiet,
+                          make_figures=lambda: make_figures(args.out, cfg),
+                          report_at={b, b + 1, b + 2, b + 5, cfg.n_generations},
+                          format_row=format_row)
 
 
 if __name__ == "__main__":

@@ -17,8 +17,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from qdsega.cli import OneLineParser, fail, non_negative_int, positive_int, run_record
-from qdsega.config import format_description
+from qdsega.cli import (
+    OneLineParser,
+    fail,
+    non_negative_int,
+    positive_int,
+    print_configuration,
+    run_and_report,
+    run_record,
+)
 from qdsega.runner import Run, RunDirError, check_out_dir
 from qdsega.tasks.legged.config import DEFAULT_PRESET, PRESETS, parse_legs
 from qdsega.tasks.legged.minimal import LeggedMinimalTask
@@ -128,26 +135,22 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
     except (ValueError, RunDirError) as err:
         fail(str(err), prog=prog)
     if not args.quiet:
-        print(f"legged experiment, broken legs {list(legs)}, preset {cfg.preset}, seed "
-              f"{cfg.seed}, out {args.out}")
-        reasons = PRESETS[cfg.preset].reasons
-        print(format_description(run.qdsega, reasons, "qdsega"))
-        print(format_description(run.ga, reasons, "ga"))
-        print(format_description(PRESETS[cfg.preset].legged, reasons, "legged"))
-    rows = run.run(resume=args.resume, stop_after=stop_after)
-    if stop_after is not None and len(rows) < cfg.n_generations:
-        return 0
-    make_figures(args.out, cfg)
-    if not args.quiet:
-        b = cfg.generations_before
-        for row in rows:
-            g = int(row["generation"])
-            if g in (b, b + 1, cfg.n_generations):
-                ratio = float(row["distance_per_step"]) / float(row["optimal_distance_per_step"])
-                print(f"  generation {g:3d} ({row['phase']}): distance/optimum {ratio:.2f}, "
-                      f"lateral/step {float(row['lateral_per_step']):+.4f}, tumble rate "
-                      f"{float(row['tumble_rate']):.3f}, actions {row['n_actions']}")
-    return 0
+        preset = PRESETS[cfg.preset]
+        print_configuration(
+            f"legged experiment, broken legs {list(legs)}, preset {cfg.preset}, seed "
+            f"{cfg.seed}, out {args.out}", preset.reasons,
+            {"qdsega": run.qdsega, "ga": run.ga, "legged": preset.legged})
+
+    def format_row(row: dict) -> str:
+        ratio = float(row["distance_per_step"]) / float(row["optimal_distance_per_step"])
+        return (f"distance/optimum {ratio:.2f}, lateral/step "
+                f"{float(row['lateral_per_step']):+.4f}, tumble rate "
+                f"{float(row['tumble_rate']):.3f}, actions {row['n_actions']}")
+
+    b = cfg.generations_before
+    return run_and_report(run, resume=args.resume, stop_after=stop_after, quiet=args.quiet,
+                          make_figures=lambda: make_figures(args.out, cfg),
+                          report_at={b, b + 1, cfg.n_generations}, format_row=format_row)
 
 
 if __name__ == "__main__":

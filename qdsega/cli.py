@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import platform
 import sys
+from collections.abc import Callable
 from importlib import metadata
 from typing import Any, NoReturn
 
@@ -79,6 +80,31 @@ def run_record(experiment: str, cfg: Any, preset: Any, qdsega: Any, seed: int,
         "seed": seed,
         "versions": versions(),
     }
+
+
+def print_configuration(header: str, reasons: dict[str, str], sections: dict[str, Any]) -> None:
+    """The run's header and every configuration section, one field a line, with reasons."""
+    from qdsega.config import format_description
+
+    print(header)
+    for name, config in sections.items():
+        print(format_description(config, reasons, name))
+
+
+def run_and_report(run: Any, *, resume: bool, stop_after: int | None, quiet: bool,
+                   make_figures: Callable[[], Any], report_at: set[int],
+                   format_row: Callable[[dict[str, Any]], str]) -> int:
+    """Run to the end (or ``stop_after``), draw the figures, print the chosen generations."""
+    rows = run.run(resume=resume, stop_after=stop_after)
+    if stop_after is not None and len(rows) < run.n_generations:
+        return 0
+    make_figures()
+    if not quiet:
+        for row in rows:
+            if int(row["generation"]) in report_at:
+                print(f"  generation {int(row['generation']):3d} ({row['phase']}): "
+                      + format_row(row))
+    return 0
 
 
 def versions() -> dict[str, str]:

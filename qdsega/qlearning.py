@@ -189,18 +189,17 @@ def _greedy(step, observe, data, q, next_state, initial, max_steps, env, rng, ac
         a = np.argmax(q[s, e])
         reward, code, e2, _ = step(data, s, a, next_state[a], env, rng)
         if code == _MISSING:
-            actions[k] = a
-            exts[k] = s  # where it stopped: (state, action) to provide
-            return k, code
+            actions[k] = a  # where it stopped: (s, a) is the transition to provide
+            return k, code, s
         actions[k] = a
         rewards[k] = reward
         envs[k + 1] = env
         exts[k + 1] = e2
         if code != _CONTINUE:
-            return k + 1, code
+            return k + 1, code, s
         s = next_state[a]
         e = e2
-    return max_steps, _STEP_LIMIT
+    return max_steps, _STEP_LIMIT, s
 
 
 @dataclass
@@ -231,10 +230,10 @@ def greedy_episode(
         rewards = np.zeros(max_steps)
         exts = np.zeros(max_steps + 1, dtype=np.int64)
         envs = np.zeros((max_steps + 1, env.size))
-        n, code = _greedy(step, observe, data, q, next_state, initial, max_steps, env, rng,
-                          actions, exts, rewards, envs)
+        n, code, stopped_at = _greedy(step, observe, data, q, next_state, initial, max_steps,
+                                      env, rng, actions, exts, rewards, envs)
         if code != _MISSING:
             return Episode(actions[:n], rewards[:n], exts[: n + 1], envs[: n + 1], Outcome(code))
         if provide is None:
             raise RuntimeError("a step kernel asked for a transition and no provider was given")
-        data = provide(data, int(exts[n]), int(actions[n]))
+        data = provide(data, int(stopped_at), int(actions[n]))

@@ -106,8 +106,8 @@ def test_contact_test_agrees_with_mujoco_collision():
         clearance = obstacle_clearance(q, 0.15, 0.01, 0.1, ox, oy)
         if abs(clearance) < 1e-6:
             continue
-        touching = any({m.geom(c.geom1).name, m.geom(c.geom2).name} & {"obstacle"}
-                       for c in d.contact[:d.ncon]) and d.ncon > 0
+        obstacle = m.geom("obstacle").id
+        touching = any(obstacle in (c.geom1, c.geom2) for c in d.contact[:d.ncon])
         assert touching == (clearance < 0)
         agree += 1
     assert agree > 500
@@ -173,7 +173,6 @@ def test_cached_moves_chain_like_one_continuous_simulation(task):
         path = [np.full(10, 4)] + list(genes)
         phase = rng.random() * 2 * np.pi
         mujoco.mj_resetData(m, d)
-        t_global = 0.0
         for g0, g1 in zip(path[:-1], path[1:], strict=True):
             q0, q1 = task.angles(g0), task.angles(g1)
             # cached
@@ -205,7 +204,6 @@ def test_cached_moves_chain_like_one_continuous_simulation(task):
             tip_cached = joint_positions(tr.angles[-1], 0.15)[-1]
             assert np.linalg.norm(tip_cont - tip_cached) < 3e-3
             phase += w_obs * tr.duration
-            t_global += tr.duration
             checked += 1
     assert checked >= 5
 

@@ -449,19 +449,19 @@ class ArmPhysicsTask(ArmKinematicTask):
 
     def _evaluate(self, pairs: list[tuple[int, int]]) -> None:
         subset = self._subset
-        todo, seen = [], set()
-        for s, a in pairs:
-            key = TransitionCache.key(subset.states[s], subset.states[subset.next_state[a]])
-            if key not in self.cache.index and key not in seen:
-                seen.add(key)
-                todo.append((key, s, a))
+        keys = [TransitionCache.key(subset.states[s], subset.states[subset.next_state[a]])
+                for s, a in pairs]
+        todo = {}
+        for key, (s, a) in zip(keys, pairs, strict=True):
+            if key not in self.cache.index and key not in todo:
+                todo[key] = (s, a)
         if todo:
-            q0 = np.array([self.angles(subset.states[s]) for _, s, _ in todo])
-            q1 = np.array([self.angles(subset.states[subset.next_state[a]]) for _, _, a in todo])
-            for (key, _, _), tr in zip(todo, self.simulator.simulate(q0, q1), strict=True):
+            q0 = np.array([self.angles(subset.states[s]) for s, _ in todo.values()])
+            q1 = np.array([self.angles(subset.states[subset.next_state[a]])
+                           for _, a in todo.values()])
+            for key, tr in zip(todo, self.simulator.simulate(q0, q1), strict=True):
                 self.cache.add(key, tr)
-        for s, a in pairs:
-            key = TransitionCache.key(subset.states[s], subset.states[subset.next_state[a]])
+        for key, (s, a) in zip(keys, pairs, strict=True):
             self._pairs[s, a] = self.cache.index[key]
 
     def data(self, subset: ClosedSubset) -> tuple:
