@@ -44,7 +44,8 @@ def _bench(module, argv: list[str], small: list[str]) -> tuple[float, float]:
 
 
 def bench_arm(case: str, preset: str, seed: int) -> dict:
-    argv = ["--case", case, "--preset", preset, "--seed", str(seed), "--quiet"]
+    argv = ["--case", case, "--preset", preset, "--seed", str(seed), "--backend", "minimal",
+            "--quiet"]
     cold, warm = _bench(arm, argv, ["--trials", "20", "--generations-before", "1",
                                     "--generations-after", "1"])
     return {"benchmark": "arm paper scale, minimal backend", "case": case, "preset": preset,
