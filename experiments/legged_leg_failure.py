@@ -38,13 +38,14 @@ class LeggedExperimentConfig:
     """One run of the leg-failure experiment (the CLI's arguments)."""
 
     seed: int = 0
-    backend: Literal["minimal"] = "minimal"
+    backend: Literal["minimal", "physics"] = "minimal"
     generations_before: int = 100  # paper: 100 reproductions with the normal robot
     generations_after: int = 100  # paper: another 100 after the failure
     trials: int = 10_000  # paper: 10000 trials per learning dynamics
     broken_legs: tuple[int, ...] = DEFAULT_BROKEN_LEGS
     preset: str = DEFAULT_PRESET
     evaluation_steps: int = 30  # length of the greedy evaluation trial
+    video: bool = False  # render the greedy gaits before the failure and at the end
 
     @property
     def n_generations(self) -> int:
@@ -62,21 +63,63 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
         raise ValueError(f"unknown preset {cfg.preset!r}; known: {', '.join(PRESETS)}")
     preset = PRESETS[cfg.preset]
     qd = dataclasses.replace(preset.qdsega, trials_per_generation=cfg.trials)
-    intact = LeggedMinimalTask(preset.legged, evaluation_steps=cfg.evaluation_steps)
-    broken = LeggedMinimalTask(preset.legged, cfg.broken_legs,
-                               evaluation_steps=cfg.evaluation_steps)
-    if min(broken.working_per_side) == 0:
+    if cfg.video and cfg.backend != "physics":
+        raise ValueError("--video renders the MuJoCo model: it needs --backend physics")
+    probe = LeggedMinimalTask(preset.legged, cfg.broken_legs)
+    if min(probe.working_per_side) == 0:
         raise ValueError(f"--broken-legs {','.join(map(str, cfg.broken_legs))} leaves a side "
                          "without a working leg: the robot cannot stand")
+    physics = None
+    if cfg.backend == "physics":
+        from qdsega.tasks.legged.physics import LeggedPhysicsConfig, LeggedPhysicsTask
+
+        physics = LeggedPhysicsConfig()
+
+        def make(legs):
+            return LeggedPhysicsTask(preset.legged, legs, physics,
+                                     evaluation_steps=cfg.evaluation_steps)
+    else:
+        def make(legs):
+            return LeggedMinimalTask(preset.legged, legs, evaluation_steps=cfg.evaluation_steps)
+    intact, broken = make(()), make(cfg.broken_legs)
     record = run_record(
-        "legged_leg_failure", cfg, preset, qd, cfg.seed, legged=preset.legged,
+        "legged_leg_failure", cfg, preset, qd, cfg.seed, legged=preset.legged, physics=physics,
         optimal_distance_per_step={"intact": intact.optimal_distance_per_step(),
-                                   "broken": broken.optimal_distance_per_step()})
+                                   "broken": broken.optimal_distance_per_step()},
+        reference={"intact": intact.describe(), "broken": broken.describe()})
     return Run.with_change(
         before=intact, after=broken, generations_before=cfg.generations_before,
         n_generations=cfg.n_generations, out=out, record=record, qdsega=qd, ga=preset.ga,
-        seed=cfg.seed, record_at=cfg.recorded_generations(), label=f"legged seed {cfg.seed}",
+        seed=cfg.seed, record_at=cfg.recorded_generations(),
+        label=f"legged seed {cfg.seed} ({cfg.backend})",
+        on_record=_video_hook(out, {cfg.generations_before, cfg.n_generations})
+        if cfg.video else None,
     )
+
+
+def _video_hook(out: Path, generations: set[int]):
+    """Renders the greedy gait of the given generations into ``videos/genNNN.mp4``.
+
+    The gait is run as one continuous MuJoCo simulation (not from cached steps), from the
+    tracking camera; broken legs are drawn red.
+    """
+
+    def render(generation: int, task, subset, q) -> None:
+        if generation not in generations:
+            return
+        from qdsega.render import OffscreenRenderer, write_video
+        from qdsega.tasks.legged.physics import episode_frames
+
+        episode = task.greedy(subset, q)
+        path = [int(subset.next_state[a]) for a in episode.actions]
+        renderer = OffscreenRenderer(task.model, camera="track")
+        try:
+            frames = episode_frames(task, subset.states[path] + 1, renderer, fps=30.0)
+        finally:
+            renderer.close()
+        write_video(out / "videos" / f"gen{generation:03d}.mp4", frames, fps=30.0)
+
+    return render
 
 
 def make_figures(out: Path, cfg: LeggedExperimentConfig) -> list[Path]:
@@ -99,8 +142,9 @@ def make_figures(out: Path, cfg: LeggedExperimentConfig) -> list[Path]:
 def parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="python -m experiments.legged_leg_failure",
                       description=__doc__.split("\n\n")[0])
-    p.add_argument("--backend", choices=("minimal",), default="minimal",
-                   help="minimal = Svinin's minimal model (default)")
+    p.add_argument("--backend", choices=("minimal", "physics"), default="minimal",
+                   help="minimal = Svinin's minimal model (default); physics = MuJoCo "
+                        "(models/legged12)")
     p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--out", type=Path, required=True, help="run directory (must be new, "
                    "or an unfinished run with --resume)")
@@ -113,6 +157,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=tuple(PRESETS), default=DEFAULT_PRESET,
                    help=f"choices the paper leaves open (default {DEFAULT_PRESET}): " +
                    "; ".join(f"{k}: {v.summary}" for k, v in PRESETS.items()))
+    p.add_argument("--video", action="store_true", help="render the greedy gaits of the "
+                   "generation before the failure and of the last to videos/ (physics only)")
     p.add_argument("--resume", action="store_true", help="continue an unfinished run in --out")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     return p
@@ -128,7 +174,7 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
     cfg = LeggedExperimentConfig(
         seed=args.seed, backend=args.backend, generations_before=args.generations_before,
         generations_after=args.generations_after, trials=args.trials, broken_legs=legs,
-        preset=args.preset)
+        preset=args.preset, video=args.video)
     try:
         run = build_run(cfg, args.out)
         check_out_dir(args.out, run.record, args.resume)
@@ -139,7 +185,8 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
         print_configuration(
             f"legged experiment, broken legs {list(legs)}, preset {cfg.preset}, seed "
             f"{cfg.seed}, out {args.out}", preset.reasons,
-            {"qdsega": run.qdsega, "ga": run.ga, "legged": preset.legged})
+            {"qdsega": run.qdsega, "ga": run.ga, "legged": preset.legged,
+             **({"physics": run.task_for(1).physics} if cfg.backend == "physics" else {})})
 
     def format_row(row: dict) -> str:
         ratio = float(row["distance_per_step"]) / float(row["optimal_distance_per_step"])

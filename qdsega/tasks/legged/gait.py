@@ -68,11 +68,13 @@ def simulate(task: LeggedMinimalTask, targets: np.ndarray) -> dict:
     return {"poses": np.array(poses), "tumbled_at": None, "moments": np.array(moments)}
 
 
-def scripted_gait(task: LeggedMinimalTask, n_steps: int = 30) -> np.ndarray:
-    """The best tumble-free balanced gait of the family above, ``(n_steps, 12)`` states 1-4.
+def balanced_gaits(task: LeggedMinimalTask, n_steps: int = 30) -> list[tuple[float, np.ndarray]]:
+    """Every tumble-free balanced gait of the family above: (x after n_steps, targets).
+
+    Targets are ``(n_steps, 12)`` states 1-4, in the order the family is searched.
 
     Raises:
-        ValueError: no gait of the family stands (e.g. a side has no working leg).
+        ValueError: a side has no working leg.
     """
     working = [[leg for leg in range(N_LEGS) if task.side[leg] == s and not task.broken[leg]]
                for s in (0, 1)]  # front to back
@@ -80,7 +82,7 @@ def scripted_gait(task: LeggedMinimalTask, n_steps: int = 30) -> np.ndarray:
     if m == 0:
         raise ValueError("a side has no working leg: the robot cannot stand")
     initial = int(task.initial_state[0]) + 1
-    best, best_x = None, -np.inf
+    out = []
     holder_sets = [[()] if len(w) == m else list(itertools.combinations(w, len(w) - m))
                    for w in working]
     for hold_l, hold_r in itertools.product(*holder_sets):
@@ -96,8 +98,20 @@ def scripted_gait(task: LeggedMinimalTask, n_steps: int = 30) -> np.ndarray:
                 run = simulate(task, targets)
                 if run["tumbled_at"] is not None or np.any(np.abs(run["moments"][3:]) > 1e-12):
                     continue
-                if run["poses"][-1, 0] > best_x:
-                    best, best_x = targets, run["poses"][-1, 0]
+                out.append((float(run["poses"][-1, 0]), targets))
+    return out
+
+
+def scripted_gait(task: LeggedMinimalTask, n_steps: int = 30) -> np.ndarray:
+    """The best tumble-free balanced gait of the family above, ``(n_steps, 12)`` states 1-4.
+
+    Raises:
+        ValueError: no gait of the family stands (e.g. a side has no working leg).
+    """
+    best, best_x = None, -np.inf
+    for x, targets in balanced_gaits(task, n_steps):
+        if x > best_x:
+            best, best_x = targets, x
     if best is None:
         raise ValueError(f"no balanced tumble-free gait of the family for broken legs "
                          f"{list(task.broken_legs)}")
