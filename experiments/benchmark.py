@@ -4,7 +4,10 @@
 
 ``arm``: one case of the arm experiment at paper scale (50 generations x 1000 trials) on
 the minimal backend; ``legged``: the paper's leg-failure schedule (200 generations x
-10000 trials) on the minimal backend. Each is timed twice: *cold* in a fresh process
+10000 trials) on the minimal backend; ``physics-rates`` / ``legged-physics-rates``: the
+mj_step rate inside transition evaluation against plain ``mujoco.rollout``, render speed,
+the support check's cost; ``arm-physics`` / ``legged-physics``: one paper-scale run on the
+physics backend (cold). The minimal-backend runs are timed twice: *cold* in a fresh process
 (imports and numba compilation included, what a user waits for) and *warm* in this
 process after a small run has compiled everything. Results go to ``benchmark.json``.
 """
@@ -135,18 +138,92 @@ def bench_arm_physics(case: str, preset: str, seed: int) -> dict:
             "cold_wall_s": round(wall, 1), "target_wall_s": 600}
 
 
+def bench_legged_physics_rates(n_steps: int = 256) -> dict:
+    """Legged robot: mj_step rate of step evaluation against plain mujoco.rollout (same
+    model, initial states, controls, step counts and threads), and the support-polygon
+    check's cost per physics step."""
+    import numpy as np
+    from mujoco import rollout
+
+    from qdsega.tasks.legged.config import LeggedConfig
+    from qdsega.tasks.legged.physics import LeggedPhysicsTask, StepCache
+
+    task = LeggedPhysicsTask(LeggedConfig())
+    sim = task.simulator
+    rng = np.random.default_rng(0)
+    before = rng.integers(1, 5, (n_steps, 12))
+    before[: n_steps // 2] = 1  # half the steps from the initial stance, as trials start
+    after = rng.integers(1, 5, (n_steps, 12))
+    task.rest(list(before))
+    initial = np.stack([task.cache.rest[StepCache.key(b)][0] for b in before])
+    out = {"benchmark": "legged physics: step evaluation and support check",
+           "nthread": sim.config.nthread, "steps": n_steps, "timestep_s": sim.dt}
+    for batch in (1, 64):
+        sim.simulate(initial[:batch], before[:batch], after[:batch])  # warm the pool
+        sim.mj_steps = 0
+        start = time.perf_counter()
+        for i in range(0, n_steps, batch):
+            sim.simulate(initial[i:i + batch], before[i:i + batch], after[i:i + batch])
+        ours = sim.mj_steps / (time.perf_counter() - start)
+        steps = 0
+        start = time.perf_counter()
+        for i in range(0, n_steps, batch):
+            b, a = before[i:i + batch], after[i:i + batch]
+            ramp_end = max(sim.schedule(x, y)[3] for x, y in zip(b, a, strict=True))
+            n = int(np.ceil((ramp_end + sim.config.first_settle_s) / sim.dt)) + 1
+            control = np.stack([sim.control(x, y, n) for x, y in zip(b, a, strict=True)])
+            rollout.rollout(sim.model, sim.datas, initial[i:i + batch], control, nstep=n,
+                            persistent_pool=True)
+            steps += n * len(b)
+        raw = steps / (time.perf_counter() - start)
+        out[f"batch{batch}_mj_steps_per_s"] = round(ours)
+        out[f"batch{batch}_rollout_mj_steps_per_s"] = round(raw)
+        out[f"batch{batch}_ratio"] = round(ours / raw, 3)
+    # the support check alone, on recorded sensor data of the last batch
+    _, sensordata = rollout.rollout(sim.model, sim.datas, initial[:64], control[:1],
+                                    nstep=control.shape[1], persistent_pool=True)
+    sim.tumble_step(sensordata[0])  # compiled
+    rows = 0
+    start = time.perf_counter()
+    for _ in range(20):
+        for k in range(sensordata.shape[0]):
+            sim.tumble_step(sensordata[k])
+            rows += sensordata.shape[1]
+    per_step = (time.perf_counter() - start) / rows
+    out["support_check_us_per_physics_step"] = round(per_step * 1e6, 3)
+    out["mj_step_us_per_physics_step"] = round(1e6 * sim.config.nthread / raw, 2)
+    return out
+
+
+def bench_legged_physics(preset: str, seed: int) -> dict:
+    argv = ["--preset", preset, "--seed", str(seed), "--backend", "physics", "--quiet"]
+    work = Path(tempfile.mkdtemp(prefix="qdsega-bench-"))
+    try:
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", legged.__name__, *argv, "--out",
+                        str(work / "run")], check=True)
+        wall = time.perf_counter() - start
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return {"benchmark": "legged paper schedule, physics backend", "preset": preset,
+            "seed": seed, "generations": 200, "trials_per_generation": 10_000,
+            "cold_wall_s": round(wall, 1), "target_wall_s": 1800}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = OneLineParser(prog="python -m experiments.benchmark", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("runs/benchmark"))
-    p.add_argument("--which", default="arm,legged,physics-rates",
-                   help="comma-separated: arm, legged, physics-rates, arm-physics (the last "
-                        "runs a paper-scale physics experiment, about 10 minutes)")
+    p.add_argument("--which", default="arm,legged,physics-rates,legged-physics-rates",
+                   help="comma-separated: arm, legged, physics-rates, legged-physics-rates, "
+                        "arm-physics, legged-physics (the last two run a paper-scale physics "
+                        "experiment: about 10 and 30 minutes)")
     p.add_argument("--case", choices=("goal", "orbit"), default="goal")
     p.add_argument("--preset", choices=("paper", "selective"), default="paper")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     which = [w for w in args.which.split(",") if w]
-    known = ("arm", "legged", "physics-rates", "arm-physics")
+    known = ("arm", "legged", "physics-rates", "legged-physics-rates", "arm-physics",
+             "legged-physics")
     if not which or any(w not in known for w in which):
         p.error(f"--which takes {', '.join(known)}, got {args.which!r}")
     result = {"machine": {"cpus": os.cpu_count(), "processor": platform.processor()},
@@ -157,8 +234,12 @@ def main(argv: list[str] | None = None) -> int:
         result["legged"] = bench_legged(args.preset, args.seed)
     if "physics-rates" in which:
         result["physics_rates"] = bench_arm_physics_rates()
+    if "legged-physics-rates" in which:
+        result["legged_physics_rates"] = bench_legged_physics_rates()
     if "arm-physics" in which:
         result["arm_physics"] = bench_arm_physics(args.case, args.preset, args.seed)
+    if "legged-physics" in which:
+        result["legged_physics"] = bench_legged_physics(args.preset, args.seed)
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / "benchmark.json", result)
     for name, r in result.items():

@@ -91,13 +91,15 @@ class LeggedPhysicsConfig:
     lower_time_s: float = choice(0.10, "ramp time of the lower phase")
     tolerance_deg: float = choice(2.0, "a joint has arrived within 2 deg of its target (a lift "
                                   "servo sags ~1 deg under a 10 N foot, README)")
-    velocity_tolerance: float = choice(0.1, "... and turns slower than 0.1 rad/s")
-    body_speed_tolerance: float = choice(0.01, "... and the torso moves slower than 1 cm/s: "
-                                         "the robot stands still (quasi-static)")
+    velocity_tolerance: float = choice(0.2, "... and turns slower than 0.2 rad/s")
+    body_speed_tolerance: float = choice(0.02, "... and the torso moves slower than 2 cm/s: "
+                                         "the robot stands (quasi-static; 1 cm/s cost 40 % "
+                                         "more settling for the same gaits)")
     settle_timeout_s: float = choice(0.5, "time after the ramps for every joint to arrive, "
                                      "else the lower agents return the penalty")
-    first_settle_s: float = choice(0.15, "the first stage of a batch runs this long past its "
-                                   "ramps; the rare late step continues to the timeout")
+    first_settle_s: float = choice(0.10, "the first stage of a batch runs this long past its "
+                                   "ramps (measured arrival <= 0.104 s after them); a late "
+                                   "step continues to the timeout")
     rest_settle_s: float = choice(0.3, "a stance settles this long from a 1 mm drop before "
                                   "its steps are simulated")
     saturation_fraction: float = choice(0.99, "a servo at >= 99 % of its force range counts "
