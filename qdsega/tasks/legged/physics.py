@@ -262,7 +262,7 @@ class LeggedSimulator:
             f"{kind}{leg + 1}").id, 1] for leg in self.working for kind in ("swing", "lift")])
         self.mj_steps = 0  # physics steps simulated (for the benchmark)
         self.check_steps = 0  # physics steps the support test looked at
-        self.warnings = 0  # MuJoCo warnings raised inside rollouts
+        self.warnings = 0  # steps whose physics failed (a MuJoCo warning or non-finite state)
 
     # -- leg states -> servo targets --------------------------------------------------
     def targets(self, leg_states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -310,10 +310,10 @@ class LeggedSimulator:
 
     # -- physics ------------------------------------------------------------------------
     def _rollout(self, initial: np.ndarray, control: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        before = sum(int(w.number) for d in self.datas for w in d.warning)
+        # MuJoCo's warning counters are reset with each rollout, so a warning is seen in the
+        # states instead: its reset sends time back (or the state is non-finite), _arrived
         state, sensordata = rollout.rollout(self.model, self.datas, initial, control,
                                             nstep=control.shape[1], persistent_pool=True)
-        self.warnings += sum(int(w.number) for d in self.datas for w in d.warning) - before
         self.mj_steps += control.shape[0] * control.shape[1]
         return state, sensordata
 
@@ -396,6 +396,7 @@ class LeggedSimulator:
             if not healthy.all():
                 end = max(int(np.argmin(healthy)) - 1, 0)
                 reason = LowerAgentReason.DIVERGED
+                self.warnings += 1
             elif arrived.any():
                 end, reason = int(np.argmax(arrived)), LowerAgentReason.REACHED
             else:

@@ -1,0 +1,414 @@
+"""The 12-legged robot in MuJoCo: the model, lower agents, support polygon, broken legs,
+cached steps against continuous simulation, and the physics backend in the experiment."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from qdsega.layered import LowerAgentReason
+from qdsega.tasks.legged.config import N_LEGS, LeggedConfig
+from qdsega.tasks.legged.physics import (
+    BROKEN_RGBA,
+    MODEL_DIR,
+    LeggedPhysicsConfig,
+    LeggedPhysicsTask,
+    StepCache,
+    body_delta,
+    continuous_run,
+    support_check,
+    torso_pose,
+)
+
+CONFIG = LeggedConfig()
+
+
+@pytest.fixture(scope="module")
+def intact() -> LeggedPhysicsTask:
+    return LeggedPhysicsTask(CONFIG)
+
+
+@pytest.fixture(scope="module")
+def broken() -> LeggedPhysicsTask:
+    return LeggedPhysicsTask(CONFIG, (1, 3))
+
+
+def stance(*up_legs: int) -> np.ndarray:
+    """Leg states 1-4: every leg forward and down (1) but ``up_legs`` lifted (3)."""
+    out = np.ones(N_LEGS, dtype=np.int64)
+    out[[leg - 1 for leg in up_legs]] = 3
+    return out
+
+
+# -- the model ------------------------------------------------------------------------
+def test_model_files_compile_and_everything_is_named() -> None:
+    robot = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "legged12.xml"))
+    scene = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
+    for m in (robot, scene):
+        assert m.nu == 2 * N_LEGS and m.njnt == 2 * N_LEGS + 1
+        for leg in range(1, N_LEGS + 1):
+            for kind in ("swing", "lift"):
+                assert m.joint(f"{kind}{leg}").type == mujoco.mjtJoint.mjJNT_HINGE
+                assert m.actuator(f"{kind}{leg}").trnid[0] == m.joint(f"{kind}{leg}").id
+            m.geom(f"foot{leg}"), m.site(f"foot{leg}"), m.sensor(f"foot{leg}_force")
+        assert m.joint("root").type == mujoco.mjtJoint.mjJNT_FREE
+        for kind, count in ((mujoco.mjtObj.mjOBJ_BODY, m.nbody), (mujoco.mjtObj.mjOBJ_JOINT,
+                            m.njnt), (mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu),
+                            (mujoco.mjtObj.mjOBJ_SENSOR, m.nsensor)):
+            names = [mujoco.mj_id2name(m, kind, i) for i in range(1 if kind ==
+                     mujoco.mjtObj.mjOBJ_BODY else 0, count)]
+            assert all(names), f"an unnamed {kind}"
+    scene.camera("track"), scene.site("light")
+    assert scene.site("light").pos[0] == pytest.approx(CONFIG.light_distance)
+
+
+def test_odd_legs_left_even_right_front_to_back() -> None:
+    m = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    feet = np.array([d.site(f"foot{leg}").xpos for leg in range(1, N_LEGS + 1)])
+    assert np.all(feet[0::2, 1] > 0.1) and np.all(feet[1::2, 1] < -0.1)
+    assert np.all(np.diff(feet[0::2, 0]) < 0) and np.all(np.diff(feet[1::2, 0]) < 0)
+
+
+def test_only_feet_and_torso_touch_the_floor() -> None:
+    m = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
+    floor = m.geom("floor").id
+    for g in range(m.ngeom):
+        if g == floor:
+            continue
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
+        touches_floor = bool(m.geom_contype[g] & m.geom_conaffinity[floor])
+        touches_other = any(m.geom_contype[g] & m.geom_conaffinity[h] or
+                            m.geom_contype[h] & m.geom_conaffinity[g]
+                            for h in range(m.ngeom) if h not in (g, floor))
+        assert touches_floor == (name.startswith("foot") or name == "torso"), name
+        assert not touches_other, name
+
+
+def test_robot_stands_two_seconds_without_warning() -> None:
+    m = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
+    d = mujoco.MjData(m)
+    heights = []
+    for _ in range(int(round(2.0 / m.opt.timestep))):
+        mujoco.mj_step(m, d)
+        heights.append(d.qpos[2])
+    heights = np.array(heights[int(round(0.2 / m.opt.timestep)):])  # after the first contact
+    # the stated band: within 1 mm of the unloaded hip height 0.092 m, steady to 0.1 mm
+    assert np.all(np.abs(heights - 0.092) < 1e-3)
+    assert np.ptp(heights) < 1e-4
+    assert all(w.number == 0 for w in d.warning)
+    weight = mujoco.mj_getTotalmass(m) * -m.opt.gravity[2]
+    load = sum(d.sensor(f"foot{leg}_force").data[0] for leg in range(1, N_LEGS + 1))
+    assert load == pytest.approx(weight, rel=1e-3)
+
+
+def test_touch_sensor_is_the_contact_normal_force_below_the_foot() -> None:
+    m = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
+    d = mujoco.MjData(m)
+    for _ in range(100):
+        mujoco.mj_step(m, d)
+    force = np.zeros(6)
+    per_foot = {}
+    for i in range(d.ncon):
+        c = d.contact[i]
+        mujoco.mj_contactForce(m, d, i, force)
+        foot = c.geom2 if c.geom1 == m.geom("floor").id else c.geom1
+        per_foot[foot] = per_foot.get(foot, 0.0) + force[0]
+        # a sphere on the plane touches it right below its centre
+        np.testing.assert_allclose(c.pos[:2], d.geom_xpos[foot][:2], atol=1e-9)
+    for leg in range(1, N_LEGS + 1):
+        assert d.sensor(f"foot{leg}_force").data[0] == pytest.approx(
+            per_foot.get(m.geom(f"foot{leg}").id, 0.0), rel=1e-9, abs=1e-12)
+
+
+# -- lower agents -----------------------------------------------------------------------
+def test_each_leg_state_reaches_its_joint_targets(intact: LeggedPhysicsTask) -> None:
+    sim = intact.simulator
+    start = stance()
+    intact.rest([start])
+    init = intact.cache.rest[StepCache.key(start)][0]
+    # every leg of the front and back pairs into each state, the others standing (stable)
+    targets = []
+    for state in (1, 2, 3, 4):
+        t = stance()
+        t[[0, 1, 10, 11]] = state
+        targets.append(t)
+    results = sim.simulate(np.repeat(init[None], 4, axis=0), np.repeat(start[None], 4, axis=0),
+                           np.array(targets))
+    nq = intact.model.nq
+    for t, res in zip(targets, results, strict=True):
+        assert res.reason == LowerAgentReason.REACHED and not res.tumbled
+        qpos = res.end_state[1:1 + nq][sim.joint_qpos]
+        np.testing.assert_allclose(qpos, sim.joint_targets(t),
+                                   atol=math.radians(sim.config.tolerance_deg))
+
+
+def test_step_sequence_lifts_before_swinging_and_lowers_after(intact: LeggedPhysicsTask
+                                                               ) -> None:
+    sim = intact.simulator
+    cfg = sim.config
+    before, after = stance(), stance()
+    before[0], after[0] = 2, 4  # leg 1 lifts (no swing)
+    before[1], after[1] = 1, 2  # leg 2 drives on the ground
+    before[2], after[2] = 4, 1  # leg 3 swings forward in the air and lands
+    t_lift, t_swing, t_lower, end = sim.schedule(before, after)
+    assert (t_lift, t_swing, t_lower, end) == pytest.approx(
+        (0.0, cfg.lift_time_s, cfg.lift_time_s + cfg.swing_time_s,
+         cfg.lift_time_s + cfg.swing_time_s + cfg.lower_time_s))
+    ctrl = sim.control(before, after, int(round(end / sim.dt)) + 2)
+    lift1 = ctrl[:, intact.model.actuator("lift1").id]
+    swing3 = ctrl[:, intact.model.actuator("swing3").id]
+    lift3 = ctrl[:, intact.model.actuator("lift3").id]
+    k_swing, k_lower = int(round(t_swing / sim.dt)), int(round(t_lower / sim.dt))
+    assert lift1[k_swing] == pytest.approx(sim.lift)  # up before any swing starts
+    assert swing3[k_swing] == pytest.approx(-sim.swing) and lift3[k_lower] == pytest.approx(
+        sim.lift)  # leg 3 still up and back when the lowering starts ...
+    assert swing3[k_lower] == pytest.approx(sim.swing) and lift3[-1] == pytest.approx(0.0)
+    # a phase no leg needs is skipped: a pure drive is a swing only
+    drive = stance()
+    drive[1] = 2
+    assert sim.schedule(stance(), drive) == pytest.approx((0.0, 0.0, cfg.swing_time_s,
+                                                           cfg.swing_time_s))
+
+
+def test_physics_failure_is_a_penalty_not_a_crash(intact: LeggedPhysicsTask) -> None:
+    sim = intact.simulator
+    start = stance()
+    intact.rest([start])
+    init = intact.cache.rest[StepCache.key(start)][0]
+    state = init.copy()
+    state[5] = np.nan  # a non-finite torso orientation
+    res = sim.simulate(state[None], start[None], stance(2)[None])[0]
+    assert res.reason == LowerAgentReason.DIVERGED
+
+
+def test_physics_warning_is_a_penalty_not_a_crash() -> None:
+    task = LeggedPhysicsTask(CONFIG)
+    task.model.opt.timestep = 1.0  # unstable: MuJoCo warns and resets the state
+    before = task.simulator.warnings
+    start = stance()
+    init = task.simulator.stance(start)
+    res = task.simulator.simulate(init[None], start[None], stance(2)[None])[0]
+    assert res.reason == LowerAgentReason.DIVERGED
+    assert task.simulator.warnings == before + 1
+
+
+# -- the support polygon ----------------------------------------------------------------
+def _sensors(n: int, feet: list[tuple[float, float]], com: tuple[float, float]) -> tuple:
+    """Synthetic sensor rows: forces (12), positions (12 x 3), com, torso force, up axis."""
+    force_adr = np.arange(12)
+    pos_adr = 12 + 3 * np.arange(12)
+    com_adr, torso_adr, up_adr = 48, 51, 52
+    rows = np.zeros((n, 55))
+    for k, (x, y) in enumerate(feet):
+        rows[:, force_adr[k]] = 5.0
+        rows[:, pos_adr[k]], rows[:, pos_adr[k] + 1] = x, y
+    rows[:, com_adr], rows[:, com_adr + 1] = com
+    rows[:, up_adr + 2] = 1.0
+    return rows, force_adr, pos_adr, com_adr, torso_adr, up_adr
+
+
+def test_support_check_rules() -> None:
+    square = [(0.2, 0.15), (-0.2, 0.15), (-0.2, -0.15), (0.2, -0.15)]
+    rows, fa, pa, ca, ta, ua = _sensors(100, square, (0.0, 0.0))
+    cos10 = math.cos(math.radians(10))
+
+    def check(r, persist=10):
+        return support_check(r, fa, pa, ca, ta, ua, 0.5, 0.0, persist, cos10)
+
+    assert check(rows) == -1  # inside a square of loaded feet: stands
+    out = rows.copy()
+    out[40:, ca] = 0.3  # the COM leaves the polygon at row 40 and stays out
+    assert check(out) == 49  # after the persistence time
+    flicker = rows.copy()
+    flicker[40:45, fa[:2]] = 0.1  # two feet unload briefly: a line, then the square again
+    assert check(flicker) == -1
+    light = rows.copy()
+    light[:, fa[:2]] = 0.4  # below the load threshold the feet do not count
+    assert check(light) == 9
+    tilt = rows.copy()
+    tilt[30, ua + 2] = math.cos(math.radians(12))
+    assert check(tilt) == 30
+    torso = rows.copy()
+    torso[20, ta] = 1.0
+    assert check(torso) == 20
+
+
+def test_stable_stance_holds_and_one_side_lifted_tumbles(intact: LeggedPhysicsTask) -> None:
+    left, right = range(1, N_LEGS + 1, 2), range(2, N_LEGS + 1, 2)
+    poses = [stance(), stance(1, 2, 11, 12), stance(*left), stance(*right)]
+    intact.rest(poses)
+    fell = [intact.cache.rest[StepCache.key(p)][1] for p in poses]
+    assert fell == [False, False, True, True]
+    # and as a step from the initial stance: lifting one side tumbles, a tripod-like lift not
+    idx = intact.steps([(stance(), p) for p in poses])
+    _, tumbled, reason = intact.cache.arrays()
+    assert list(tumbled[idx]) == [0, 0, 1, 1]
+    assert all(reason[i] == int(LowerAgentReason.REACHED) for i in idx[:2])
+
+
+# -- broken legs ------------------------------------------------------------------------
+def test_broken_legs_carry_no_load_and_do_not_move(broken: LeggedPhysicsTask) -> None:
+    m = broken.model
+    assert m.nu == 2 * (N_LEGS - 2)
+    for leg in (1, 3):
+        for kind in ("swing", "lift"):
+            with pytest.raises(KeyError):
+                m.actuator(f"{kind}{leg}")
+        assert m.geom(f"foot{leg}").contype == 0 and m.geom(f"foot{leg}").conaffinity == 0
+        np.testing.assert_allclose(m.geom_rgba[m.geom(f"shank{leg}").id], BROKEN_RGBA)
+    gait = broken.reach(np.random.default_rng(3).integers(0, 4, (6, N_LEGS))) + 1
+    gait[:, [4, 6, 8, 10]] = 1  # the other left legs stand: the robot stays up longer
+    run = continuous_run(broken, gait, keep_states=True)
+    data = mujoco.MjData(m)
+    rel = []
+    for row in run["states"][::5]:
+        mujoco.mj_setState(m, data, row, broken.simulator.spec)
+        mujoco.mj_forward(m, data)
+        for leg in (1, 3):
+            assert data.sensor(f"foot{leg}_force").data[0] == 0.0
+        torso = data.body("torso")
+        rel.append([torso.xmat.reshape(3, 3).T @ (data.site(f"foot{leg}").xpos - torso.xpos)
+                    for leg in (1, 3)])
+    rel = np.array(rel)
+    assert np.abs(rel - rel[0]).max() < 1e-9  # folded and rigid on the torso
+    assert rel[0][:, 2].min() > 0.0  # above the hips: out of the way
+
+
+# -- cached steps against one continuous simulation ------------------------------------
+def test_cached_steps_match_continuous_simulation(intact: LeggedPhysicsTask) -> None:
+    """The error the cache accepts: a step from the settled stance instead of from where the
+    last one ended. Measured on random step sequences (20 sequences, legs half planted):
+    mean 0.1 mm and 0.015 deg per step, at worst 2.3 mm and 1.1 deg; the tolerance here is
+    the per-step worst case, 3 mm and 1.5 deg, and 0.5 mm / 0.05 deg on average."""
+    rng = np.random.default_rng(1)
+    pos_err, yaw_err, agree = [], [], 0
+    for _ in range(20):
+        seq = rng.integers(1, 5, size=(8, N_LEGS))
+        seq[:, rng.random(N_LEGS) < 0.5] = 1
+        chain = intact.chain(seq)
+        k = (chain["stopped_at"] or len(seq) + 1) - 1
+        cont = continuous_run(intact, seq[: k + 1] if chain["stopped_at"] else seq)
+        agree += int(cont["stopped_at"] == chain["stopped_at"])
+        n = min(k, len(cont["poses"]) - 1)
+        diff = chain["poses"][1:n + 1] - cont["poses"][1:n + 1]
+        per_step = np.diff(np.vstack([np.zeros(3), diff]), axis=0)
+        pos_err.extend(np.abs(per_step[:, :2]).max(axis=1))
+        yaw_err.extend(np.abs(per_step[:, 2]))
+    pos_err, yaw_err = np.array(pos_err), np.degrees(yaw_err)
+    assert pos_err.size > 50
+    assert pos_err.max() < 3e-3 and yaw_err.max() < 1.5
+    assert pos_err.mean() < 5e-4 and yaw_err.mean() < 0.05
+    assert agree >= 18  # the tumble verdict agrees but near the edge
+
+
+def test_reference_gait_walks_the_intact_body_near_the_minimal_optimum(
+        intact: LeggedPhysicsTask) -> None:
+    ref = intact.reference_gait()
+    assert ref["kind"] == "measured"
+    assert 0.8 * ref["minimal_distance_per_step"] < ref["distance_per_step"] <= \
+        1.05 * ref["minimal_distance_per_step"]
+    cont = continuous_run(intact, ref["targets"])
+    assert cont["stopped_at"] is None
+    assert abs(cont["poses"][-1, 0] - ref["poses"][-1, 0]) < 0.01 * ref["poses"][-1, 0]
+
+
+def test_broken_reference_says_how_it_was_obtained(broken: LeggedPhysicsTask) -> None:
+    ref = broken.reference_gait()
+    # every gait of the minimal optimal family falls in this model (module docstring)
+    assert ref["family_fallen"] == ref["family_size"] > 0 and ref["kind"] == "scaled"
+    intact = LeggedPhysicsTask(CONFIG).reference_gait()
+    assert ref["distance_per_step"] == pytest.approx(
+        ref["minimal_distance_per_step"] * intact["distance_per_step"] /
+        intact["minimal_distance_per_step"])
+
+
+def test_step_result_does_not_depend_on_its_batch(intact: LeggedPhysicsTask) -> None:
+    sim = intact.simulator
+    rng = np.random.default_rng(5)
+    before = np.ones((6, N_LEGS), dtype=np.int64)
+    after = rng.integers(1, 5, (6, N_LEGS))
+    intact.rest([before[0]])
+    init = np.repeat(intact.cache.rest[StepCache.key(before[0])][0][None], 6, axis=0)
+    together = sim.simulate(init, before, after)
+    for i in (0, 3, 5):
+        alone = sim.simulate(init[i:i + 1], before[i:i + 1], after[i:i + 1])[0]
+        np.testing.assert_array_equal(alone.end_state, together[i].end_state)
+        assert alone.reason == together[i].reason and alone.tumbled == together[i].tumbled
+
+
+def test_body_delta_is_in_the_start_frame() -> None:
+    start = (1.0, 2.0, math.pi / 2)
+    end = (1.0, 2.5, math.pi / 2 + 0.1)
+    np.testing.assert_allclose(body_delta(start, end), (0.5, 0.0, 0.1), atol=1e-12)
+    state = np.zeros(1 + 7)
+    state[1:8] = [0.3, -0.2, 0.09, math.cos(0.2), 0, 0, math.sin(0.2)]  # yaw 0.4
+    assert torso_pose(state, 0) == pytest.approx((0.3, -0.2, 0.4))
+
+
+def test_physics_config_refuses_bad_values() -> None:
+    with pytest.raises(ValueError):
+        LeggedPhysicsConfig(swing_time_s=0.0)
+    with pytest.raises(ValueError):
+        LeggedPhysicsConfig(nthread=0)
+
+
+# -- the experiment on the physics backend -----------------------------------------------
+def _run(tmp_path, name, *extra, stop_after=None):
+    from experiments import legged_leg_failure as exp
+
+    out = tmp_path / name
+    argv = ["--backend", "physics", "--seed", "3", "--out", str(out), "--trials", "60",
+            "--generations-before", "2", "--generations-after", "1", "--quiet", *extra]
+    assert exp.main(argv, stop_after=stop_after) == 0
+    return out
+
+
+def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path) -> None:
+    full = _run(tmp_path, "full")
+    rows = (full / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 4 and "cached_steps" in rows[0]
+    record = json.loads((full / "config.json").read_text())
+    assert record["experiment_config"]["backend"] == "physics"
+    assert record["reference"]["broken"]["reference_gait"]["kind"] == "scaled"
+    assert (full / "figures" / "tracks.png").exists()
+    _run(tmp_path, "part", stop_after=2)
+    _run(tmp_path, "part", "--resume")  # as a fresh process would: an empty step cache
+
+    def results(path):  # what the cache holds, the physics done and the time differ
+        with open(path / "metrics.csv") as f:
+            return [{k: v for k, v in row.items()
+                     if k not in ("cached_steps", "mj_steps", "wall_s")}
+                    for row in csv.DictReader(f)]
+
+    assert results(tmp_path / "part") == results(full)
+
+
+def test_video_needs_physics(tmp_path, capsys) -> None:
+    from experiments import legged_leg_failure as exp
+
+    with pytest.raises(SystemExit) as err:
+        exp.main(["--seed", "0", "--out", str(tmp_path / "v"), "--video"])
+    assert err.value.code == 2
+    assert "--video" in capsys.readouterr().err
+    assert not (tmp_path / "v").exists()
+
+
+def test_episode_frames_render_headless(intact: LeggedPhysicsTask) -> None:
+    from qdsega.render import OffscreenRenderer
+    from qdsega.tasks.legged.physics import episode_frames
+
+    renderer = OffscreenRenderer(intact.model, 160, 120, camera="track")
+    try:
+        frames = episode_frames(intact, intact.reference_gait()["targets"][:2], renderer,
+                                fps=10.0)
+    finally:
+        renderer.close()
+    assert len(frames) >= 5 and frames[0].shape == (120, 160, 3)
+    assert frames[0].std() > 5  # not a blank image
