@@ -179,17 +179,20 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
         out[f"batch{batch}_mj_steps_per_s"] = round(ours)
         out[f"batch{batch}_rollout_mj_steps_per_s"] = round(raw)
         out[f"batch{batch}_ratio"] = round(ours / raw, 3)
-    # the support check alone, on recorded sensor data of the last batch
-    _, sensordata = rollout.rollout(sim.model, sim.datas, initial[:64], control[:1],
-                                    nstep=control.shape[1], persistent_pool=True)
+    # the support check alone, on the robot standing on all 12 feet (every row is read,
+    # and the hull has the most points)
+    stand = sim.control(before[0], before[0], 500)[None]
+    _, sensordata = rollout.rollout(sim.model, sim.datas, initial[:8], stand, nstep=500,
+                                    persistent_pool=True)
     sim.tumble_step(sensordata[0])  # compiled
     rows = 0
     start = time.perf_counter()
     for _ in range(20):
         for k in range(sensordata.shape[0]):
-            sim.tumble_step(sensordata[k])
-            rows += sensordata.shape[1]
+            fall = sim.tumble_step(sensordata[k])  # stops at a tumble: count what it read
+            rows += fall + 1 if fall >= 0 else sensordata.shape[1]
     per_step = (time.perf_counter() - start) / rows
+    out["support_check_rows"] = rows
     out["support_check_us_per_physics_step"] = round(per_step * 1e6, 3)
     out["mj_step_us_per_physics_step"] = round(1e6 * sim.config.nthread / raw, 2)
     return out
