@@ -114,10 +114,10 @@ def _video_hook(out: Path, generations: set[int]):
         path = [int(subset.next_state[a]) for a in episode.actions]
         renderer = OffscreenRenderer(task.model, camera="track")
         try:
-            frames = episode_frames(task, subset.states[path] + 1, renderer, fps=30.0)
+            frames, fps = episode_frames(task, subset.states[path] + 1, renderer, fps=25.0)
         finally:
             renderer.close()
-        write_video(out / "videos" / f"gen{generation:03d}.mp4", frames, fps=30.0)
+        write_video(out / "videos" / f"gen{generation:03d}.mp4", frames, fps=fps)
 
     return render
 

@@ -107,8 +107,11 @@ def plot_distance(
         fig, ax = plt.subplots(figsize=(8, 4))
     _plot_runs(ax, runs, "distance_per_step", mean)
     rows = next(iter(runs.values()))
+    label = "optimum of the body"
+    if any(r.get("reference_kind") == "scaled" for r in rows):
+        label += " (after the failure: minimal bound x intact physics efficiency)"
     ax.plot(column(rows, "generation"), column(rows, "optimal_distance_per_step"), "--",
-            color="tab:red", lw=1.2, label="optimum of the body")
+            color="tab:red", lw=1.2, label=label)
     ax.axvline(change_after + 0.5, color="0.4", ls=":", lw=1.0, label="legs break")
     return _finish(ax, fig, path, ylabel="distance per step [m]", title=title)
 
@@ -120,9 +123,10 @@ def plot_tracks(records: list[Path], path: Path) -> Path:
         rec = read_json(rec_path)
         env = np.array(rec["episode"]["env"])
         label = f"gen {rec['generation']}" + (" (broken)" if rec["broken_legs"] else "")
-        fell = rec["episode"]["outcome"] == "PENALTY"
-        line, = ax.plot(env[:, 0], env[:, 1], "-o", ms=2, label=label + (", tumbled" if fell
-                                                                          else ""))
+        ending = {"PENALTY": ", tumbled", "LOWER_AGENT_PENALTY": ", lower agents failed"}
+        fell = rec["episode"]["outcome"] in ending
+        line, = ax.plot(env[:, 0], env[:, 1], "-o", ms=2,
+                        label=label + ending.get(rec["episode"]["outcome"], ""))
         if fell:
             ax.plot(env[-1, 0], env[-1, 1], "x", ms=9, color=line.get_color())
     ax.set_xlabel("x (toward the light) [m]")

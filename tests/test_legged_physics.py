@@ -59,7 +59,9 @@ def test_model_files_compile_and_everything_is_named() -> None:
         assert m.joint("root").type == mujoco.mjtJoint.mjJNT_FREE
         for kind, count in ((mujoco.mjtObj.mjOBJ_BODY, m.nbody), (mujoco.mjtObj.mjOBJ_JOINT,
                             m.njnt), (mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu),
-                            (mujoco.mjtObj.mjOBJ_SENSOR, m.nsensor)):
+                            (mujoco.mjtObj.mjOBJ_SENSOR, m.nsensor),
+                            (mujoco.mjtObj.mjOBJ_GEOM, m.ngeom), (mujoco.mjtObj.mjOBJ_SITE,
+                                                                  m.nsite)):
             names = [mujoco.mj_id2name(m, kind, i) for i in range(1 if kind ==
                      mujoco.mjtObj.mjOBJ_BODY else 0, count)]
             assert all(names), f"an unnamed {kind}"
@@ -91,14 +93,18 @@ def test_only_feet_and_torso_touch_the_floor() -> None:
         assert not touches_other, name
 
 
-def test_robot_stands_two_seconds_without_warning() -> None:
-    m = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
+def test_robot_stands_two_seconds_without_warning(intact: LeggedPhysicsTask) -> None:
+    """All legs in the initial state 1 (forward and down), servos holding it, for 2 s."""
+    m, sim = intact.model, intact.simulator
     d = mujoco.MjData(m)
+    mujoco.mj_setState(m, d, sim.stance(stance()), sim.spec)  # dropped from 1 mm
+    swing, lift = sim.targets(stance())
+    d.ctrl[sim.ctrl_swing], d.ctrl[sim.ctrl_lift] = swing, lift
     heights = []
     for _ in range(int(round(2.0 / m.opt.timestep))):
         mujoco.mj_step(m, d)
         heights.append(d.qpos[2])
-    heights = np.array(heights[int(round(0.2 / m.opt.timestep)):])  # after the first contact
+    heights = np.array(heights[int(round(0.2 / m.opt.timestep)):])  # after landing
     # the stated band: within 1 mm of the unloaded hip height 0.092 m, steady to 0.1 mm
     assert np.all(np.abs(heights - 0.092) < 1e-3)
     assert np.ptp(heights) < 1e-4
@@ -106,6 +112,9 @@ def test_robot_stands_two_seconds_without_warning() -> None:
     weight = mujoco.mj_getTotalmass(m) * -m.opt.gravity[2]
     load = sum(d.sensor(f"foot{leg}_force").data[0] for leg in range(1, N_LEGS + 1))
     assert load == pytest.approx(weight, rel=1e-3)
+    # the COM sensor is the whole robot's centre of mass
+    com = (m.body_mass[:, None] * d.xipos).sum(axis=0) / m.body_mass.sum()
+    np.testing.assert_allclose(d.sensor("com").data, com, atol=1e-12)
 
 
 def test_touch_sensor_is_the_contact_normal_force_below_the_foot() -> None:
@@ -129,24 +138,43 @@ def test_touch_sensor_is_the_contact_normal_force_below_the_foot() -> None:
 
 # -- lower agents -----------------------------------------------------------------------
 def test_each_leg_state_reaches_its_joint_targets(intact: LeggedPhysicsTask) -> None:
-    sim = intact.simulator
+    """Every leg into every state, one leg at a time (the others stand): the step arrives and
+    the foot is where the state says, relative to its hip."""
+    sim, m = intact.simulator, intact.model
     start = stance()
     intact.rest([start])
     init = intact.cache.rest[StepCache.key(start)][0]
-    # every leg of the front and back pairs into each state, the others standing (stable)
     targets = []
-    for state in (1, 2, 3, 4):
-        t = stance()
-        t[[0, 1, 10, 11]] = state
-        targets.append(t)
-    results = sim.simulate(np.repeat(init[None], 4, axis=0), np.repeat(start[None], 4, axis=0),
-                           np.array(targets))
-    nq = intact.model.nq
-    for t, res in zip(targets, results, strict=True):
-        assert res.reason == LowerAgentReason.REACHED and not res.tumbled
-        qpos = res.end_state[1:1 + nq][sim.joint_qpos]
-        np.testing.assert_allclose(qpos, sim.joint_targets(t),
-                                   atol=math.radians(sim.config.tolerance_deg))
+    for leg in range(N_LEGS):
+        for state in (1, 2, 3, 4):
+            t = stance()
+            t[leg] = state
+            targets.append(t)
+    results = sim.simulate(np.repeat(init[None], len(targets), axis=0),
+                           np.repeat(start[None], len(targets), axis=0), np.array(targets))
+    data = mujoco.MjData(m)
+    k = 0
+    for leg in range(1, N_LEGS + 1):
+        for state in (1, 2, 3, 4):
+            res = results[k]
+            k += 1
+            assert res.reason == LowerAgentReason.REACHED and not res.tumbled, (leg, state)
+            mujoco.mj_setState(m, data, res.end_state, sim.spec)
+            mujoco.mj_forward(m, data)
+            torso = data.body("torso")
+            rot = torso.xmat.reshape(3, 3)
+            foot = rot.T @ (data.site(f"foot{leg}").xpos - torso.xpos)
+            hip = m.body(f"hip{leg}").pos
+            # down: the minimal model's +-swing; up: the foot is farther out (thigh 0.10 m and
+            # shank 0.08 m turned up by the lift), so the same swing angle reaches farther
+            reach = CONFIG.swing if state in (1, 2) else CONFIG.swing / 0.1 * (
+                0.1 * math.cos(sim.lift) + 0.08 * math.sin(sim.lift))
+            ahead = reach if state in (1, 3) else -reach
+            assert foot[0] - hip[0] == pytest.approx(ahead, abs=3e-3), (leg, state)
+            if state in (1, 2):
+                assert data.site(f"foot{leg}").xpos[2] == pytest.approx(0.012, abs=1.5e-3)
+            else:
+                assert data.site(f"foot{leg}").xpos[2] > 0.012 + 0.03, (leg, state)
 
 
 def test_step_sequence_lifts_before_swinging_and_lowers_after(intact: LeggedPhysicsTask
@@ -343,6 +371,38 @@ def test_step_result_does_not_depend_on_its_batch(intact: LeggedPhysicsTask) -> 
         assert alone.reason == together[i].reason and alone.tumbled == together[i].tumbled
 
 
+def test_step_kernel_composes_body_frame_steps_and_pays_reward_17() -> None:
+    from qdsega.layered import Outcome
+    from qdsega.tasks.legged.minimal import LeggedMinimalTask
+    from qdsega.tasks.legged.physics import _phys_step
+
+    prm = LeggedMinimalTask(CONFIG)._params  # the physics task appends its lower penalty
+    prm = np.concatenate([prm, [-77.0]])
+    pairs = np.array([[0, 1, 2, -1]])
+    delta = np.array([[0.1, 0.02, 0.1]] * 3)
+    tumbled = np.array([0, 1, 0])
+    reason = np.array([0, 0, int(LowerAgentReason.SATURATED)])
+    data = (pairs, delta, tumbled, reason, prm)
+    rng = np.random.default_rng(0)
+    env = np.array([1.0, 2.0, math.pi / 2])
+    r, code, _, why = _phys_step(data, 0, 0, 0, env, rng)
+    # facing +y: forward 0.1 goes to +y, left 0.02 goes to -x
+    np.testing.assert_allclose(env, [0.98, 2.1, math.pi / 2 + 0.1], atol=1e-12)
+    d0 = math.hypot(CONFIG.light_distance - 1.0, 2.0)
+    d1 = math.hypot(CONFIG.light_distance - 0.98, 2.1)
+    assert r == pytest.approx(CONFIG.reward_scale * (d0 - d1) - 0.1)
+    assert code == int(Outcome.CONTINUE) and why == int(LowerAgentReason.REACHED)
+    r, code, _, _ = _phys_step(data, 0, 1, 0, env.copy(), rng)
+    assert (r, code) == (CONFIG.tumble_penalty, int(Outcome.PENALTY))
+    r, code, _, why = _phys_step(data, 0, 2, 0, env.copy(), rng)
+    assert (r, code, why) == (-77.0, int(Outcome.LOWER_AGENT_PENALTY),
+                              int(LowerAgentReason.SATURATED))
+    before = env.copy()
+    _, code, _, _ = _phys_step(data, 0, 3, 0, env, rng)
+    assert code == int(Outcome.MISSING)
+    np.testing.assert_array_equal(env, before)  # a missing step moves nothing
+
+
 def test_body_delta_is_in_the_start_frame() -> None:
     start = (1.0, 2.0, math.pi / 2)
     end = (1.0, 2.5, math.pi / 2 + 0.1)
@@ -384,7 +444,7 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path) -> None:
     def results(path):  # what the cache holds, the physics done and the time differ
         with open(path / "metrics.csv") as f:
             return [{k: v for k, v in row.items()
-                     if k not in ("cached_steps", "mj_steps", "wall_s")}
+                     if k not in ("cached_steps", "mj_steps", "physics_warnings", "wall_s")}
                     for row in csv.DictReader(f)]
 
     assert results(tmp_path / "part") == results(full)
@@ -406,9 +466,9 @@ def test_episode_frames_render_headless(intact: LeggedPhysicsTask) -> None:
 
     renderer = OffscreenRenderer(intact.model, 160, 120, camera="track")
     try:
-        frames = episode_frames(intact, intact.reference_gait()["targets"][:2], renderer,
-                                fps=10.0)
+        frames, fps = episode_frames(intact, intact.reference_gait()["targets"][:2], renderer,
+                                     fps=10.0)
     finally:
         renderer.close()
-    assert len(frames) >= 5 and frames[0].shape == (120, 160, 3)
+    assert fps == pytest.approx(10.0) and len(frames) >= 5 and frames[0].shape == (120, 160, 3)
     assert frames[0].std() > 5  # not a blank image

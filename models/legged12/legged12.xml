@@ -61,7 +61,8 @@
       <position kp="30" kv="1" ctrlrange="-0.5235988 0.5235988" forcerange="-4 4"/>
     </default>
     <default class="lift_servo">
-      <!-- holds the body: a foot carrying 10 N needs 1 N m; kp 60 sags it ~1.7 deg (3 mm) -->
+      <!-- holds the body: a foot carrying 10 N needs 1 N m, which sags kp 60 by 0.95 deg
+           (1.7 mm at the foot); measured 0.07 deg per N standing (README) -->
       <position kp="60" kv="1.5" ctrlrange="-0.1745329 1.2217305" forcerange="-6 6"/>
     </default>
   </default>
@@ -82,7 +83,7 @@
       <!-- leg 1: left, pair 1 from the front -->
       <body name="hip1" pos="0.25 0.0546 0">
         <joint name="swing1" class="swing_left"/>
-        <geom class="hip"/>
+        <geom name="hip1" class="hip"/>
         <body name="thigh1">
           <joint name="lift1" class="lift_left"/>
           <geom name="thigh1" class="thigh_left"/>
@@ -94,7 +95,7 @@
       <!-- leg 2: right, pair 1 from the front -->
       <body name="hip2" pos="0.25 -0.0546 0">
         <joint name="swing2" class="swing_right"/>
-        <geom class="hip"/>
+        <geom name="hip2" class="hip"/>
         <body name="thigh2">
           <joint name="lift2" class="lift_right"/>
           <geom name="thigh2" class="thigh_right"/>
@@ -106,7 +107,7 @@
       <!-- leg 3: left, pair 2 from the front -->
       <body name="hip3" pos="0.15 0.0546 0">
         <joint name="swing3" class="swing_left"/>
-        <geom class="hip"/>
+        <geom name="hip3" class="hip"/>
         <body name="thigh3">
           <joint name="lift3" class="lift_left"/>
           <geom name="thigh3" class="thigh_left"/>
@@ -118,7 +119,7 @@
       <!-- leg 4: right, pair 2 from the front -->
       <body name="hip4" pos="0.15 -0.0546 0">
         <joint name="swing4" class="swing_right"/>
-        <geom class="hip"/>
+        <geom name="hip4" class="hip"/>
         <body name="thigh4">
           <joint name="lift4" class="lift_right"/>
           <geom name="thigh4" class="thigh_right"/>
@@ -130,7 +131,7 @@
       <!-- leg 5: left, pair 3 from the front -->
       <body name="hip5" pos="0.05 0.0546 0">
         <joint name="swing5" class="swing_left"/>
-        <geom class="hip"/>
+        <geom name="hip5" class="hip"/>
         <body name="thigh5">
           <joint name="lift5" class="lift_left"/>
           <geom name="thigh5" class="thigh_left"/>
@@ -142,7 +143,7 @@
       <!-- leg 6: right, pair 3 from the front -->
       <body name="hip6" pos="0.05 -0.0546 0">
         <joint name="swing6" class="swing_right"/>
-        <geom class="hip"/>
+        <geom name="hip6" class="hip"/>
         <body name="thigh6">
           <joint name="lift6" class="lift_right"/>
           <geom name="thigh6" class="thigh_right"/>
@@ -154,7 +155,7 @@
       <!-- leg 7: left, pair 4 from the front -->
       <body name="hip7" pos="-0.05 0.0546 0">
         <joint name="swing7" class="swing_left"/>
-        <geom class="hip"/>
+        <geom name="hip7" class="hip"/>
         <body name="thigh7">
           <joint name="lift7" class="lift_left"/>
           <geom name="thigh7" class="thigh_left"/>
@@ -166,7 +167,7 @@
       <!-- leg 8: right, pair 4 from the front -->
       <body name="hip8" pos="-0.05 -0.0546 0">
         <joint name="swing8" class="swing_right"/>
-        <geom class="hip"/>
+        <geom name="hip8" class="hip"/>
         <body name="thigh8">
           <joint name="lift8" class="lift_right"/>
           <geom name="thigh8" class="thigh_right"/>
@@ -178,7 +179,7 @@
       <!-- leg 9: left, pair 5 from the front -->
       <body name="hip9" pos="-0.15 0.0546 0">
         <joint name="swing9" class="swing_left"/>
-        <geom class="hip"/>
+        <geom name="hip9" class="hip"/>
         <body name="thigh9">
           <joint name="lift9" class="lift_left"/>
           <geom name="thigh9" class="thigh_left"/>
@@ -190,7 +191,7 @@
       <!-- leg 10: right, pair 5 from the front -->
       <body name="hip10" pos="-0.15 -0.0546 0">
         <joint name="swing10" class="swing_right"/>
-        <geom class="hip"/>
+        <geom name="hip10" class="hip"/>
         <body name="thigh10">
           <joint name="lift10" class="lift_right"/>
           <geom name="thigh10" class="thigh_right"/>
@@ -202,7 +203,7 @@
       <!-- leg 11: left, pair 6 from the front -->
       <body name="hip11" pos="-0.25 0.0546 0">
         <joint name="swing11" class="swing_left"/>
-        <geom class="hip"/>
+        <geom name="hip11" class="hip"/>
         <body name="thigh11">
           <joint name="lift11" class="lift_left"/>
           <geom name="thigh11" class="thigh_left"/>
@@ -214,7 +215,7 @@
       <!-- leg 12: right, pair 6 from the front -->
       <body name="hip12" pos="-0.25 -0.0546 0">
         <joint name="swing12" class="swing_right"/>
-        <geom class="hip"/>
+        <geom name="hip12" class="hip"/>
         <body name="thigh12">
           <joint name="lift12" class="lift_right"/>
           <geom name="thigh12" class="thigh_right"/>

@@ -121,8 +121,9 @@ class LeggedPhysicsConfig:
     def __post_init__(self) -> None:
         if min(self.lift_time_s, self.swing_time_s, self.lower_time_s) <= 0:
             raise ValueError("phase times must be > 0")
-        if self.tolerance_deg <= 0 or self.settle_timeout_s <= 0 or self.nthread < 1:
-            raise ValueError("tolerance, timeout and nthread must be > 0")
+        if min(self.tolerance_deg, self.settle_timeout_s, self.rest_settle_s,
+               self.first_settle_s) <= 0 or self.nthread < 1:
+            raise ValueError("tolerances, settling times, the timeout and nthread must be > 0")
 
 
 def scene(broken_legs: tuple[int, ...] = (), physics: LeggedPhysicsConfig | None = None):
@@ -262,7 +263,10 @@ class LeggedSimulator:
             f"{kind}{leg + 1}").id, 1] for leg in self.working for kind in ("swing", "lift")])
         self.mj_steps = 0  # physics steps simulated (for the benchmark)
         self.check_steps = 0  # physics steps the support test looked at
-        self.warnings = 0  # steps whose physics failed (a MuJoCo warning or non-finite state)
+        # simulated steps whose physics failed (a MuJoCo warning or a non-finite state), over
+        # this simulator's life (reference gait and videos included); the trials' own count
+        # is the DIVERGED reason in the run's statistics
+        self.warnings = 0
 
     # -- leg states -> servo targets --------------------------------------------------
     def targets(self, leg_states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -348,7 +352,10 @@ class LeggedSimulator:
             control[i, :, self.ctrl_swing] = swing[:, None]
             control[i, :, self.ctrl_lift] = lift[:, None]
         state, sensordata = self._rollout(initial, control)
-        fell = np.array([self.tumble_step(sensordata[i]) >= 0 for i in range(len(leg_states))])
+        # a stance that falls, or whose settling fails in physics, holds nothing
+        fell = np.array([self.tumble_step(sensordata[i]) >= 0 or not np.all(
+            np.isfinite(state[i])) or np.any(np.diff(state[i, :, 0]) <= 0)
+            for i in range(len(leg_states))])
         return state[:, -1].copy(), fell
 
     def simulate(self, initial: np.ndarray, before: np.ndarray, after: np.ndarray, *,
@@ -391,7 +398,7 @@ class LeggedSimulator:
             if i in tails:
                 st = np.concatenate([st, tails[i][0]])
                 sd = np.concatenate([sd, tails[i][1]])
-            arrived, healthy = self._arrived(st, goal[i], ramp_end[i])
+            arrived, healthy = self._arrived(st, goal[i], ramp_end[i], float(initial[i][0]))
             fall = self.tumble_step(sd)
             if not healthy.all():
                 end = max(int(np.argmin(healthy)) - 1, 0)
@@ -411,8 +418,8 @@ class LeggedSimulator:
                                   states=st[:end + 1].copy() if keep_states else None))
         return out
 
-    def _arrived(self, st: np.ndarray, goal: np.ndarray, ramp_end: float
-                 ) -> tuple[np.ndarray, np.ndarray]:
+    def _arrived(self, st: np.ndarray, goal: np.ndarray, ramp_end: float,
+                 t_start: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Per row: every lower agent arrived and the robot at rest; the state healthy."""
         cfg = self.config
         nq = self.model.nq
@@ -423,6 +430,8 @@ class LeggedSimulator:
         # acceleration, with a warning): the physics failed
         healthy = np.all(np.isfinite(st), axis=1)
         healthy[1:] &= np.diff(t) > 0
+        if t_start is not None:
+            healthy[0] &= t[0] > t_start
         healthy = np.logical_and.accumulate(healthy)
         tol = math.radians(cfg.tolerance_deg)
         elapsed = t - t[0] + self.dt
@@ -437,6 +446,8 @@ class LeggedSimulator:
 
 class StepCache:
     """Simulated steps keyed by (leg states before, after), in flat arrays for numba.
+
+    One cache per body: the keys do not name the broken legs.
 
     Holds the body-frame displacement (forward, left, turn), the tumble flag and the lower
     agents' reason of each step, and the settled rest state of each stance it started from.
@@ -548,8 +559,9 @@ class LeggedPhysicsTask(LeggedMinimalTask):
                 initial = np.stack([self.cache.rest[StepCache.key(b)][0] for b in before])
                 results = sim.simulate(initial, before, after)
                 for key, init, res in zip(run, initial, results, strict=True):
-                    delta = body_delta(torso_pose(init, sim.root_qpos),
-                                       torso_pose(res.end_state, sim.root_qpos))
+                    delta = (0.0, 0.0, 0.0) if res.reason == LowerAgentReason.DIVERGED else \
+                        body_delta(torso_pose(init, sim.root_qpos),
+                                   torso_pose(res.end_state, sim.root_qpos))
                     self.cache.add(key, delta, res.tumbled, res.reason)
         return [self.cache.index[k] for k in keys]
 
@@ -596,7 +608,9 @@ class LeggedPhysicsTask(LeggedMinimalTask):
         sim = self.simulator
         out.update(cached_steps=self.cache.n, mj_steps=sim.mj_steps,
                    physics_warnings=sim.warnings,
-                   lower_agent_failure_rate=stats.rate(Outcome.LOWER_AGENT_PENALTY))
+                   lower_agent_failure_rate=stats.rate(Outcome.LOWER_AGENT_PENALTY),
+                   diverged_steps=int(stats.reason_counts[int(LowerAgentReason.DIVERGED)]),
+                   reference_kind=self.reference_gait()["kind"])
         return out
 
     def chain(self, leg_states: np.ndarray) -> dict[str, Any]:
@@ -607,18 +621,22 @@ class LeggedPhysicsTask(LeggedMinimalTask):
         """
         legs = self.reach(np.asarray(leg_states) - 1) + 1
         before = np.vstack([self.initial_state + 1, legs[:-1]])
-        idx = self.steps(list(zip(before, legs, strict=True)))
-        delta, tumbled, reason = self.cache.arrays()
         pose = np.zeros(3)
         poses = [pose.copy()]
         stopped = None
-        for k, i in enumerate(idx):
-            c, s = math.cos(pose[2]), math.sin(pose[2])
-            pose = pose + [c * delta[i, 0] - s * delta[i, 1], s * delta[i, 0] + c * delta[i, 1],
-                           delta[i, 2]]
-            poses.append(pose.copy())
-            if tumbled[i] or reason[i] != _REACHED:
-                stopped = k + 1
+        chunk = 5  # steps simulated at a time: most gaits that fall do so in the first few
+        for k0 in range(0, len(legs), chunk):
+            idx = self.steps(list(zip(before[k0:k0 + chunk], legs[k0:k0 + chunk], strict=True)))
+            delta, tumbled, reason = self.cache.arrays()
+            for k, i in enumerate(idx, start=k0):
+                c, s = math.cos(pose[2]), math.sin(pose[2])
+                pose = pose + [c * delta[i, 0] - s * delta[i, 1],
+                               s * delta[i, 0] + c * delta[i, 1], delta[i, 2]]
+                poses.append(pose.copy())
+                if tumbled[i] or reason[i] != _REACHED:
+                    stopped = k + 1
+                    break
+            if stopped is not None:
                 break
         return {"poses": np.array(poses), "stopped_at": stopped}
 
@@ -712,8 +730,12 @@ def continuous_run(task: LeggedPhysicsTask, leg_states: np.ndarray, *,
 
 
 def episode_frames(task: LeggedPhysicsTask, leg_states: np.ndarray, renderer, *,
-                   fps: float = 30.0) -> list[np.ndarray]:
-    """Frames of the desired leg states ``(n, 12)`` run continuously in MuJoCo."""
+                   fps: float = 25.0) -> tuple[list[np.ndarray], float]:
+    """Frames of the desired leg states ``(n, 12)`` run continuously in MuJoCo.
+
+    Returns the frames and their true rate (a whole number of physics steps per frame,
+    nearest to ``fps``), so that the video plays in real time.
+    """
     run = continuous_run(task, leg_states, keep_states=True)
     data = mujoco.MjData(task.model)
     every = max(1, round(1.0 / (fps * task.model.opt.timestep)))
@@ -722,4 +744,4 @@ def episode_frames(task: LeggedPhysicsTask, leg_states: np.ndarray, renderer, *,
         mujoco.mj_setState(task.model, data, row, task.simulator.spec)
         mujoco.mj_forward(task.model, data)
         frames.append(renderer.render(data))
-    return frames
+    return frames, 1.0 / (every * task.model.opt.timestep)
