@@ -431,13 +431,26 @@ def _run(tmp_path, name, *extra, stop_after=None):
 
 
 def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path) -> None:
-    full = _run(tmp_path, "full")
+    full = _run(tmp_path, "full", "--video")
     rows = (full / "metrics.csv").read_text().splitlines()
     assert len(rows) == 4 and "cached_steps" in rows[0]
     record = json.loads((full / "config.json").read_text())
     assert record["experiment_config"]["backend"] == "physics"
     assert record["reference"]["broken"]["reference_gait"]["kind"] == "scaled"
     assert (full / "figures" / "tracks.png").exists()
+    # --video: the generation before the failure (intact) and the last (legs 1, 3 red)
+    from qdsega.render import read_video
+
+    intact, broken = (read_video(full / "videos" / f"gen{g:03d}.mp4") for g in (2, 3))
+    assert intact.shape[1:] == broken.shape[1:] == (480, 640, 3)
+    assert len(intact) > 1 and len(broken) > 1
+
+    def red_pixels(video):  # the broken legs' colour, allowing for H.264 and shading
+        r, g, b = (video[..., i].astype(int) for i in range(3))
+        return int(((r > 120) & (r > 2 * g) & (r > 2 * b)).sum())
+
+    # the red nose marks the front in both; two folded red legs add far more
+    assert red_pixels(broken) / len(broken) > 3 * red_pixels(intact) / len(intact)
     _run(tmp_path, "part", stop_after=2)
     _run(tmp_path, "part", "--resume")  # as a fresh process would: an empty step cache
 
