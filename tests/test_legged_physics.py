@@ -257,6 +257,12 @@ def test_support_check_rules() -> None:
     flicker = rows.copy()
     flicker[40:45, fa[:2]] = 0.1  # two feet unload briefly: a line, then the square again
     assert check(flicker) == -1
+    tapping = rows.copy()  # the COM outside, back inside one row in four (a foot tapping)
+    tapping[40:, ca] = 0.3
+    tapping[43::4, ca] = 0.0
+    # leaky: 3 rows out, 1 in, +2 every 4 rows: 8 at row 55 (in), 10 at row 57; a count
+    # that the inside rows restarted would never reach 10
+    assert check(tapping) == 57
     light = rows.copy()
     light[:, fa[:2]] = 0.4  # below the load threshold the feet do not count
     assert check(light) == 9
@@ -434,6 +440,10 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path) -> None:
     full = _run(tmp_path, "full", "--video")
     rows = (full / "metrics.csv").read_text().splitlines()
     assert len(rows) == 4 and "cached_steps" in rows[0]
+    with open(full / "metrics.csv") as f:
+        for row in csv.DictReader(f):  # the greedy gait, also run continuously
+            assert 0 <= int(row["continuous_stopped_at"]) <= 30
+            assert math.isfinite(float(row["continuous_distance_per_step"]))
     record = json.loads((full / "config.json").read_text())
     assert record["experiment_config"]["backend"] == "physics"
     assert record["reference"]["broken"]["reference_gait"]["kind"] == "scaled"

@@ -22,10 +22,15 @@ is the convex hull of the feet whose floor contacts carry at least ``load_thresh
 normal force (MuJoCo touch sensors, which sum ``mj_contactForce`` over a foot's contacts;
 a sphere foot on the flat floor touches it right below its centre), and the centre of mass
 is the whole robot's (subtree COM of the torso) projected on the floor. The robot tumbles
-when the COM stays outside that polygon (``support_margin``) for ``tumble_persist_s``, when
-the torso tilts past ``max_tilt_deg``, or when the torso touches the floor. The persistence
-time is why: a foot that carries 1-2 N flickers on and off by fractions of a millimetre
-while the body does not tilt at all (PROTOTYPE-NOTES), and a real fall lasts.
+when the COM is outside that polygon (``support_margin``) for ``tumble_persist_s`` net of
+the time it is back inside since (a leaky count: each physics step outside adds one, each
+inside takes one back, never below zero), when the torso tilts past ``max_tilt_deg``, or
+when the torso touches the floor. Why a persistence time: a foot that carries 1-2 N
+flickers on and off by fractions of a millimetre while the body does not tilt at all
+(PROTOTYPE-NOTES), and a real fall lasts. Why leaky: with a count that any inside step
+restarts, learned gaits stood a third of a step's time on two feet with the COM outside,
+reset by a third foot tapping the floor (31-37 steps outside of ~100; the minimal model's
+optimal gaits at most 15, README).
 
 Why transitions can be cached (``DESIGN.md``): the upper agent waits until every lower
 agent has arrived and the robot stands still, so on flat, uniform ground the body-frame
@@ -109,8 +114,8 @@ class LeggedPhysicsConfig:
     support_margin: float = choice(0.0, "the COM may come as close as this to the polygon's "
                                    "edge [m]")
     tumble_persist_s: float = choice(
-        0.05, "the COM must stay outside the polygon this long (12 steps of 4 ms) to count as "
-        "a tumble: a real fall lasts, a flickering light foot does not")
+        0.05, "the COM outside the polygon this long (12 steps of 4 ms), net of the steps "
+        "back inside since, is a tumble: a real fall lasts, a flickering light foot does not")
     max_tilt_deg: float = choice(10.0, "a torso tilted past 10 deg has fallen (a lifted foot "
                                  "would touch the floor at ~13 deg)")
     broken_fold_deg: float = choice(60.0, "a broken leg is folded up this far: out of the way")
@@ -170,7 +175,8 @@ def support_check(sensordata, force_adr, pos_adr, com_adr, torso_adr, up_adr, f_
                   persist, cos_tilt):
     """First physics step (row of ``sensordata``) at which the robot tumbles, or -1.
 
-    See the module docstring for the rule; ``persist`` is in physics steps.
+    See the module docstring for the rule; ``persist`` is in physics steps: the robot
+    tumbles when its rows outside the polygon, less its rows inside since, reach it.
     """
     n_feet = force_adr.shape[0]
     xs = np.empty(n_feet)
@@ -187,7 +193,9 @@ def support_check(sensordata, force_adr, pos_adr, com_adr, torso_adr, up_adr, f_
                 ys[m] = row[pos_adr[f] + 1]
                 m += 1
         if inside_convex_hull(xs[:m], ys[:m], row[com_adr], row[com_adr + 1], margin):
-            outside = 0
+            # leaky: a row inside takes back one row outside; a single inside row (a foot
+            # flickering onto the floor) does not restart the count
+            outside = max(outside - 1, 0)
         else:
             outside += 1
             if outside >= persist:
@@ -605,6 +613,15 @@ class LeggedPhysicsTask(LeggedMinimalTask):
     def metrics(self, subset: ClosedSubset, q: np.ndarray, stats, rng: np.random.Generator
                 ) -> dict[str, Any]:
         out = super().metrics(subset, q, stats, rng)
+        # the greedy gait once more as one continuous simulation: the cache assumes every
+        # step starts from its stance at rest, which a gait near the support rule's edge
+        # can depend on (README: "Cached against continuous")
+        episode = self.greedy(subset, q)
+        path = [int(subset.next_state[a]) for a in episode.actions]
+        run = continuous_run(self, subset.states[path] + 1)
+        out.update(continuous_distance_per_step=float(run["poses"][-1, 0])
+                   / self.evaluation_steps,
+                   continuous_stopped_at=int(run["stopped_at"] or 0))
         sim = self.simulator
         out.update(cached_steps=self.cache.n, mj_steps=sim.mj_steps,
                    physics_warnings=sim.warnings,
