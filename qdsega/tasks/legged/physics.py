@@ -615,7 +615,7 @@ class LeggedPhysicsTask(LeggedMinimalTask):
         out = super().metrics(subset, q, stats, rng)
         # the greedy gait once more as one continuous simulation: the cache assumes every
         # step starts from its stance at rest, which a gait near the support rule's edge
-        # can depend on (README: "Cached against continuous")
+        # can depend on (README, "The legged robot in MuJoCo")
         episode = self.greedy(subset, q)
         path = [int(subset.next_state[a]) for a in episode.actions]
         run = continuous_run(self, subset.states[path] + 1)
