@@ -436,14 +436,20 @@ def _run(tmp_path, name, *extra, stop_after=None):
     return out
 
 
-def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path) -> None:
+def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken) -> None:
     full = _run(tmp_path, "full", "--video")
     rows = (full / "metrics.csv").read_text().splitlines()
     assert len(rows) == 4 and "cached_steps" in rows[0]
     with open(full / "metrics.csv") as f:
-        for row in csv.DictReader(f):  # the greedy gait, also run continuously
-            assert 0 <= int(row["continuous_stopped_at"]) <= 30
-            assert math.isfinite(float(row["continuous_distance_per_step"]))
+        by_gen = {int(row["generation"]): row for row in csv.DictReader(f)}
+    # the continuous columns are the recorded greedy gait run without the cache
+    for gen, task in ((2, intact), (3, broken)):
+        states = json.loads((full / "episodes" / f"gen{gen:03d}.json").read_text())["leg_states"]
+        run = continuous_run(task, np.array(states[1:]))
+        row = by_gen[gen]
+        assert int(row["continuous_stopped_at"]) == (run["stopped_at"] or 0)
+        assert float(row["continuous_distance_per_step"]) == pytest.approx(
+            run["poses"][-1, 0] / 30, abs=1e-12)
     record = json.loads((full / "config.json").read_text())
     assert record["experiment_config"]["backend"] == "physics"
     assert record["reference"]["broken"]["reference_gait"]["kind"] == "scaled"

@@ -230,7 +230,10 @@ class LeggedMinimalTask(Task):
 
     def metrics(self, subset: ClosedSubset, q: np.ndarray, stats: LearningStats,
                 rng: np.random.Generator) -> dict[str, Any]:
-        episode = self.greedy(subset, q)
+        return self.episode_metrics(self.greedy(subset, q), stats)
+
+    def episode_metrics(self, episode: Episode, stats: LearningStats) -> dict[str, Any]:
+        """``metrics`` of an already-run greedy ``episode``."""
         x, y = episode.env[-1, 0], episode.env[-1, 1]
         return {
             "distance_per_step": float(x) / self.evaluation_steps,

@@ -612,11 +612,11 @@ class LeggedPhysicsTask(LeggedMinimalTask):
 
     def metrics(self, subset: ClosedSubset, q: np.ndarray, stats, rng: np.random.Generator
                 ) -> dict[str, Any]:
-        out = super().metrics(subset, q, stats, rng)
+        episode = self.greedy(subset, q)
+        out = self.episode_metrics(episode, stats)
         # the greedy gait once more as one continuous simulation: the cache assumes every
         # step starts from its stance at rest, which a gait near the support rule's edge
         # can depend on (README, "The legged robot in MuJoCo")
-        episode = self.greedy(subset, q)
         path = [int(subset.next_state[a]) for a in episode.actions]
         run = continuous_run(self, subset.states[path] + 1)
         out.update(continuous_distance_per_step=float(run["poses"][-1, 0])
