@@ -7,7 +7,7 @@ from qdsega.config import describe
 from qdsega.tasks.arm.config import PRESETS
 from qdsega.tasks.legged.config import PRESETS as LEGGED_PRESETS
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[1]  # tests/ -> the repository
 README = (ROOT / "README.md").read_text()
 
 
