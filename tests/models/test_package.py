@@ -1,9 +1,12 @@
-"""The models as package data, and the packages pyproject.toml declares."""
+"""The models as package data, and what pyproject.toml declares: the packages, the console
+scripts, a dependency for every third-party import of the tests."""
 
 from __future__ import annotations
 
+import ast
 import importlib
 import os
+import re
 import subprocess
 import sys
 import tomllib
@@ -69,3 +72,54 @@ def test_the_package_list_matches_the_tree():
              for p in (ROOT / top).rglob("__init__.py") if "__pycache__" not in p.parts}
     found |= {"qdsega.models"} | {f"qdsega.models.{robot}" for robot in ROBOTS}
     assert set(SETUPTOOLS["packages"]) == found
+
+
+def test_console_scripts_point_at_callables():
+    scripts = PYPROJECT["project"]["scripts"]
+    assert set(scripts) == {"qdsega-arm", "qdsega-legged", "qdsega-reproduce",
+                            "qdsega-benchmark"}
+    for target in scripts.values():
+        module, _, name = target.partition(":")
+        assert callable(getattr(importlib.import_module(module), name)), target
+
+
+def _third_party_imports(folder: Path) -> set[str]:
+    names = set()
+    for path in folder.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+    local = {"qdsega", "experiments", "tests"}
+    return {n for n in names if n not in sys.stdlib_module_names and n not in local}
+
+
+def test_every_import_is_a_declared_dependency():
+    def modules(requirements):  # "dm-control>=1.0" -> dm_control, "dask[x]" -> dask
+        return {re.match(r"[A-Za-z0-9_.-]+", r).group().lower().replace("-", "_")
+                for r in requirements}
+
+    runtime = modules(PYPROJECT["project"]["dependencies"])
+    dev = modules(PYPROJECT["project"]["optional-dependencies"]["dev"])
+    # dm-control brings glfw, pyopengl, scipy..., but the package must not lean on that
+    for folder in (ROOT / "qdsega", ROOT / "experiments"):
+        assert _third_party_imports(folder) <= runtime, folder
+    assert _third_party_imports(ROOT / "tests") <= runtime | dev
+
+
+def _script(name: str) -> Path:
+    path = Path(sys.executable).parent / name
+    assert path.exists(), f"{name} is not installed: pip install -e . (it declares the scripts)"
+    return path
+
+
+def test_console_scripts_exit_with_the_experiments_status(tmp_path):
+    run = [str(_script("qdsega-legged")), "--backend", "minimal", "--generations-before", "1",
+           "--generations-after", "1", "--trials", "20", "--out", str(tmp_path / "run")]
+    done = subprocess.run(run, capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "run" / "metrics.csv").is_file()
+    bad = subprocess.run([str(_script("qdsega-arm")), "--case", "nowhere"], capture_output=True,
+                         text=True, cwd=tmp_path)
+    assert bad.returncode == 2 and "nowhere" in bad.stderr
