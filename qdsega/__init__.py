@@ -4,4 +4,14 @@ The robot-agnostic core (``config``, ``ga``, ``subset``, ``qlearning``, ``fitnes
 ``layered``, ``upper_agent``, ``runner``) and the robots as tasks (``qdsega.tasks``).
 """
 
+import os
+import sys
+
 __version__ = "0.1.0"
+
+# mujoco chooses its renderer's OpenGL backend from MUJOCO_GL when it is first imported, and
+# without it the renderer opens a GLFW window, which needs a display. Rendering here is always
+# offscreen (qdsega.sim.render), so default to EGL before any module of this package imports
+# mujoco. Linux only: elsewhere mujoco refuses "egl".
+if sys.platform.startswith("linux"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
