@@ -9,12 +9,21 @@
     <numeric name="orbit" data="0.5 0.5 0.3"/>
   </custom>
 
+  <!-- the workspace: the viewer's free camera looks at center from 1.5 x extent, and the
+       clipping planes scale with extent. Centre: halfway along the straight arm (base at the
+       origin, 1.5 m long along +x), and between it and the goal and orbit near (0.5, 0.5);
+       extent: the arm's length, so the free camera sees the whole arm -->
+  <statistic center="0.75 0.25 0.05" extent="1.5"/>
+
   <visual>
-    <!-- offscreen buffer for 640x480 video; shadows off: CPU (llvmpipe) rendering is ~4x
-         faster without them and a top view needs none -->
-    <global offwidth="640" offheight="480"/>
+    <!-- offscreen buffer for 640x480 video; the viewer opens looking down at the arm's
+         plane from 60 deg above it -->
+    <global offwidth="640" offheight="480" azimuth="-90" elevation="-60"/>
+    <!-- shadows off: CPU (llvmpipe) rendering is ~4x faster without them and a top view
+         needs none -->
     <quality shadowsize="0"/>
-    <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5"/>
+    <!-- the headlight and the sun below share the lighting: lit faces stay below white -->
+    <headlight ambient="0.3 0.3 0.3" diffuse="0.3 0.3 0.3" specular="0 0 0"/>
   </visual>
 
   <asset>
@@ -24,6 +33,9 @@
   </asset>
 
   <worldbody>
+    <!-- the sun, straight above: the scene's own light, beside the camera's headlight -->
+    <light name="sun" pos="0.5 0.3 3" dir="0 0 -1" directional="true" diffuse="0.5 0.5 0.5"
+           specular="0 0 0"/>
     <!-- visual only: the arm works 5 cm above it and never touches it -->
     <geom name="floor" type="plane" size="2 2 0.01" pos="0.4 0.3 0" material="grid"
           contype="0" conaffinity="0"/>

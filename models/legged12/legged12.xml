@@ -29,41 +29,55 @@
     <default class="lift_right">
       <joint type="hinge" axis="-1 0 0" range="-10 70" armature="0.002" damping="0.05"/>
     </default>
-    <default class="hip">
-      <!-- the hinge housing: visual only, it carries the hip body's mass -->
-      <geom type="sphere" size="0.012" mass="0.01" contype="0" conaffinity="0"
-            rgba="0.3 0.3 0.35 1"/>
+    <!-- Geoms are either visual (drawn: group 2, which renderers show by default; never
+         collide) or collision (group 3, hidden by default; touch the floor). The legs never
+         collide with each other or the torso, as in the minimal model, so thigh, shank and
+         hip are visual only and carry their links' mass; a collision geom that must also be
+         seen (torso, feet) has a massless visual twin named <name>_visual. -->
+    <default class="visual">
+      <geom contype="0" conaffinity="0" group="2"/>
+      <default class="hip">
+        <!-- the hinge housing: it carries the hip body's mass -->
+        <geom type="sphere" size="0.012" mass="0.01" rgba="0.3 0.3 0.35 1"/>
+      </default>
+      <default class="leg_visual">
+        <!-- thigh 0.10 m outward, shank 0.08 m down: capsules of radius 6 mm, 0.04 kg each -->
+        <geom type="capsule" size="0.006" mass="0.04" rgba="0.25 0.45 0.85 1"/>
+        <default class="thigh_left"><geom fromto="0 0 0 0 0.1 0"/></default>
+        <default class="thigh_right"><geom fromto="0 0 0 0 -0.1 0"/></default>
+        <default class="shank_left"><geom fromto="0 0.1 0 0 0.1 -0.08"/></default>
+        <default class="shank_right"><geom fromto="0 -0.1 0 0 -0.1 -0.08"/></default>
+      </default>
+      <default class="foot_visual">
+        <!-- the foot as drawn: the collision sphere's shape, no mass (the collision foot has it) -->
+        <geom type="sphere" size="0.012" mass="0" rgba="0.15 0.15 0.15 1"/>
+      </default>
     </default>
-    <default class="leg_visual">
-      <!-- legs never collide with each other or the torso, as in the minimal model -->
-      <geom type="capsule" size="0.006" mass="0.04" contype="0" conaffinity="0"
-            rgba="0.25 0.45 0.85 1"/>
-      <default class="thigh_left"><geom fromto="0 0 0 0 0.1 0"/></default>
-      <default class="thigh_right"><geom fromto="0 0 0 0 -0.1 0"/></default>
-      <default class="shank_left"><geom fromto="0 0.1 0 0 0.1 -0.08"/></default>
-      <default class="shank_right"><geom fromto="0 -0.1 0 0 -0.1 -0.08"/></default>
-    </default>
-    <default class="foot">
-      <!-- a sphere: its contact with the flat floor lies right below its centre, so the
-           support polygon is the hull of the loaded feet's centres projected on the floor.
-           contype 1 / conaffinity 0 against the floor's 0 / 1: feet touch the floor only.
-           friction 1.0 so a pushing foot does not slip; solref 0.01 s (2.5 time steps) keeps
-           the stance stiff without ringing. -->
-      <geom type="sphere" size="0.012" mass="0.02" contype="1" conaffinity="0" condim="3"
-            friction="1.0 0.005 0.0001" solref="0.01 1" rgba="0.15 0.15 0.15 1"/>
+    <default class="collision">
+      <geom group="3"/>
+      <default class="foot">
+        <!-- a sphere: its contact with the flat floor lies right below its centre, so the
+             support polygon is the hull of the loaded feet's centres projected on the floor.
+             contype 1 / conaffinity 0 against the floor's 0 / 1: feet touch the floor only.
+             friction 1.0 so a pushing foot does not slip; solref 0.01 s (2.5 time steps) keeps
+             the stance stiff without ringing. -->
+        <geom type="sphere" size="0.012" mass="0.02" contype="1" conaffinity="0" condim="3"
+              friction="1.0 0.005 0.0001" solref="0.01 1" rgba="0.15 0.15 0.15 1"/>
+      </default>
     </default>
     <default class="foot_site">
       <!-- the touch sensor counts contacts inside this site: a little larger than the foot -->
       <site type="sphere" size="0.016" rgba="0 0 0 0"/>
     </default>
+    <!-- servos: kp [N m/rad], kv [N m s/rad], forcerange [N m]: see README.md. Their control
+         range is their joint's range (inheritrange="1"), which the compiler converts to radians. -->
     <default class="swing_servo">
-      <!-- kp [N m/rad], kv [N m s/rad]: see README.md. ctrlrange +-30 deg in radians. -->
-      <position kp="30" kv="1" ctrlrange="-0.5235988 0.5235988" forcerange="-4 4"/>
+      <position kp="30" kv="1" inheritrange="1" forcerange="-4 4"/>
     </default>
     <default class="lift_servo">
       <!-- holds the body: a foot carrying 10 N needs 1 N m, which sags kp 60 by 0.95 deg
            (1.7 mm at the foot); measured 0.07 deg per N standing (README) -->
-      <position kp="60" kv="1.5" ctrlrange="-0.1745329 1.2217305" forcerange="-6 6"/>
+      <position kp="60" kv="1.5" inheritrange="1" forcerange="-6 6"/>
     </default>
   </default>
 
@@ -73,12 +87,14 @@
          fall onto it is seen; the torso site (a little larger) holds its touch sensor. -->
     <body name="torso" pos="0 0 0.092">
       <freejoint name="root"/>
-      <geom name="torso" type="box" size="0.30 0.06 0.015" mass="2.0" contype="2"
-            conaffinity="0" rgba="0.8 0.6 0.2 1"/>
+      <geom name="torso_visual" class="visual" type="box" size="0.30 0.06 0.015" mass="0"
+            rgba="0.8 0.6 0.2 1"/>
+      <geom name="torso" class="collision" type="box" size="0.30 0.06 0.015" mass="2.0"
+            contype="2" conaffinity="0" rgba="0.8 0.6 0.2 1"/>
       <site name="torso" type="box" size="0.305 0.065 0.02" rgba="0 0 0 0"/>
       <!-- faces forward (+x): the light -->
-      <geom name="nose" type="sphere" pos="0.30 0 0.015" size="0.015" mass="0" contype="0"
-            conaffinity="0" rgba="0.9 0.2 0.2 1"/>
+      <geom name="nose" class="visual" type="sphere" pos="0.30 0 0.015" size="0.015" mass="0"
+            rgba="0.9 0.2 0.2 1"/>
       <camera name="track" mode="trackcom" pos="-0.9 -1.2 0.9" xyaxes="0.8 -0.6 0 0.3 0.4 0.866"/>
       <!-- leg 1: left, pair 1 from the front -->
       <body name="hip1" pos="0.25 0.0546 0">
@@ -88,6 +104,7 @@
           <joint name="lift1" class="lift_left"/>
           <geom name="thigh1" class="thigh_left"/>
           <geom name="shank1" class="shank_left"/>
+          <geom name="foot1_visual" class="foot_visual" pos="0 0.1 -0.08"/>
           <geom name="foot1" class="foot" pos="0 0.1 -0.08"/>
           <site name="foot1" class="foot_site" pos="0 0.1 -0.08"/>
         </body>
@@ -100,6 +117,7 @@
           <joint name="lift2" class="lift_right"/>
           <geom name="thigh2" class="thigh_right"/>
           <geom name="shank2" class="shank_right"/>
+          <geom name="foot2_visual" class="foot_visual" pos="0 -0.1 -0.08"/>
           <geom name="foot2" class="foot" pos="0 -0.1 -0.08"/>
           <site name="foot2" class="foot_site" pos="0 -0.1 -0.08"/>
         </body>
@@ -112,6 +130,7 @@
           <joint name="lift3" class="lift_left"/>
           <geom name="thigh3" class="thigh_left"/>
           <geom name="shank3" class="shank_left"/>
+          <geom name="foot3_visual" class="foot_visual" pos="0 0.1 -0.08"/>
           <geom name="foot3" class="foot" pos="0 0.1 -0.08"/>
           <site name="foot3" class="foot_site" pos="0 0.1 -0.08"/>
         </body>
@@ -124,6 +143,7 @@
           <joint name="lift4" class="lift_right"/>
           <geom name="thigh4" class="thigh_right"/>
           <geom name="shank4" class="shank_right"/>
+          <geom name="foot4_visual" class="foot_visual" pos="0 -0.1 -0.08"/>
           <geom name="foot4" class="foot" pos="0 -0.1 -0.08"/>
           <site name="foot4" class="foot_site" pos="0 -0.1 -0.08"/>
         </body>
@@ -136,6 +156,7 @@
           <joint name="lift5" class="lift_left"/>
           <geom name="thigh5" class="thigh_left"/>
           <geom name="shank5" class="shank_left"/>
+          <geom name="foot5_visual" class="foot_visual" pos="0 0.1 -0.08"/>
           <geom name="foot5" class="foot" pos="0 0.1 -0.08"/>
           <site name="foot5" class="foot_site" pos="0 0.1 -0.08"/>
         </body>
@@ -148,6 +169,7 @@
           <joint name="lift6" class="lift_right"/>
           <geom name="thigh6" class="thigh_right"/>
           <geom name="shank6" class="shank_right"/>
+          <geom name="foot6_visual" class="foot_visual" pos="0 -0.1 -0.08"/>
           <geom name="foot6" class="foot" pos="0 -0.1 -0.08"/>
           <site name="foot6" class="foot_site" pos="0 -0.1 -0.08"/>
         </body>
@@ -160,6 +182,7 @@
           <joint name="lift7" class="lift_left"/>
           <geom name="thigh7" class="thigh_left"/>
           <geom name="shank7" class="shank_left"/>
+          <geom name="foot7_visual" class="foot_visual" pos="0 0.1 -0.08"/>
           <geom name="foot7" class="foot" pos="0 0.1 -0.08"/>
           <site name="foot7" class="foot_site" pos="0 0.1 -0.08"/>
         </body>
@@ -172,6 +195,7 @@
           <joint name="lift8" class="lift_right"/>
           <geom name="thigh8" class="thigh_right"/>
           <geom name="shank8" class="shank_right"/>
+          <geom name="foot8_visual" class="foot_visual" pos="0 -0.1 -0.08"/>
           <geom name="foot8" class="foot" pos="0 -0.1 -0.08"/>
           <site name="foot8" class="foot_site" pos="0 -0.1 -0.08"/>
         </body>
@@ -184,6 +208,7 @@
           <joint name="lift9" class="lift_left"/>
           <geom name="thigh9" class="thigh_left"/>
           <geom name="shank9" class="shank_left"/>
+          <geom name="foot9_visual" class="foot_visual" pos="0 0.1 -0.08"/>
           <geom name="foot9" class="foot" pos="0 0.1 -0.08"/>
           <site name="foot9" class="foot_site" pos="0 0.1 -0.08"/>
         </body>
@@ -196,6 +221,7 @@
           <joint name="lift10" class="lift_right"/>
           <geom name="thigh10" class="thigh_right"/>
           <geom name="shank10" class="shank_right"/>
+          <geom name="foot10_visual" class="foot_visual" pos="0 -0.1 -0.08"/>
           <geom name="foot10" class="foot" pos="0 -0.1 -0.08"/>
           <site name="foot10" class="foot_site" pos="0 -0.1 -0.08"/>
         </body>
@@ -208,6 +234,7 @@
           <joint name="lift11" class="lift_left"/>
           <geom name="thigh11" class="thigh_left"/>
           <geom name="shank11" class="shank_left"/>
+          <geom name="foot11_visual" class="foot_visual" pos="0 0.1 -0.08"/>
           <geom name="foot11" class="foot" pos="0 0.1 -0.08"/>
           <site name="foot11" class="foot_site" pos="0 0.1 -0.08"/>
         </body>
@@ -220,6 +247,7 @@
           <joint name="lift12" class="lift_right"/>
           <geom name="thigh12" class="thigh_right"/>
           <geom name="shank12" class="shank_right"/>
+          <geom name="foot12_visual" class="foot_visual" pos="0 -0.1 -0.08"/>
           <geom name="foot12" class="foot" pos="0 -0.1 -0.08"/>
           <site name="foot12" class="foot_site" pos="0 -0.1 -0.08"/>
         </body>
@@ -310,4 +338,13 @@
     <actuatorfrc name="swing12_torque" actuator="swing12"/>
     <actuatorfrc name="lift12_torque" actuator="lift12"/>
   </sensor>
+
+  <keyframe>
+    <!-- home: the neutral standing pose, the model's reference pose qpos0: the torso level at
+         the hips' height 0.092 m, every leg straight out sideways (swing 0) and down (lift 0)
+         with its foot on the floor, every servo holding 0. Written without values, so that it
+         compiles for every body the code builds: breaking a leg removes its joints and servos,
+         which shortens qpos and ctrl. -->
+    <key name="home"/>
+  </keyframe>
 </mujoco>

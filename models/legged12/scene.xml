@@ -4,11 +4,20 @@
 <mujoco model="legged12 scene">
   <include file="legged12.xml"/>
 
+  <!-- the robot's size and where it stands: the viewer's free camera looks at center from
+       1.5 x extent, and the clipping planes below scale with extent. Set by hand because the
+       compiler's value spans the light marker 100 m ahead (101 m) -->
+  <statistic center="0 0 0.05" extent="0.8"/>
+
   <visual>
-    <!-- offscreen buffer for 640x480 video; shadows off (CPU rendering ~4x faster) -->
-    <global offwidth="640" offheight="480"/>
+    <!-- offscreen buffer for 640x480 video; the viewer opens looking at the robot's front
+         left side from a little above -->
+    <global offwidth="640" offheight="480" azimuth="-130" elevation="-20"/>
+    <!-- shadows off: CPU rendering is ~4x faster without them -->
     <quality shadowsize="0"/>
-    <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5"/>
+    <!-- the headlight and the sun below share the lighting: lit faces stay below white -->
+    <headlight ambient="0.3 0.3 0.3" diffuse="0.3 0.3 0.3" specular="0 0 0"/>
+    <!-- near and far clipping planes in units of extent: 8 mm and 240 m (the light marker) -->
     <map znear="0.01" zfar="300"/>
   </visual>
 
@@ -20,6 +29,9 @@
   </asset>
 
   <worldbody>
+    <!-- the sun, straight above: the scene's own light, beside the camera's headlight -->
+    <light name="sun" pos="0 0 3" dir="0 0 -1" directional="true" diffuse="0.5 0.5 0.5"
+           specular="0 0 0"/>
     <!-- 20 x 20 m floor; contype 0 / conaffinity 3 meets the feet (1) and the torso (2).
          friction 1.0 (sliding; the feet's own is 1.0 too: MuJoCo takes the larger) -->
     <geom name="floor" type="plane" size="10 10 0.05" material="grid" contype="0"
