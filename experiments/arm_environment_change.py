@@ -18,16 +18,21 @@ from pathlib import Path
 from typing import Literal
 
 from qdsega.cli import (
+    MAX_GENERATIONS,
+    MAX_TRIALS,
     OneLineParser,
     fail,
     float_tuple,
-    non_negative_int,
-    positive_int,
+    generations_after_int,
+    generations_before_int,
+    out_dir,
     print_configuration,
     run_and_report,
     run_record,
+    seed_int,
+    trials_int,
 )
-from qdsega.runner import Run, RunDirError, check_out_dir
+from qdsega.runner import Run, RunDirError
 from qdsega.tasks.arm.config import DEFAULT_PRESET, PRESETS, ArmConfig
 from qdsega.tasks.arm.kinematic import ArmKinematicTask, check_feasible
 
@@ -156,17 +161,20 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=("minimal", "physics"), default="physics",
                    help="physics = the MJCF arm in MuJoCo with position servos (default); "
                         "minimal = the kinematic arm with ideal stepping motors")
-    p.add_argument("--seed", type=non_negative_int, default=0)
-    p.add_argument("--out", type=Path, required=True, help="run directory (must be new, "
+    p.add_argument("--seed", type=seed_int, default=0, help="0 to 2^63-1 (default 0)")
+    p.add_argument("--out", type=out_dir, required=True, help="run directory (must be new, "
                    "or an unfinished run with --resume)")
-    p.add_argument("--generations-before", type=positive_int, default=30)
-    p.add_argument("--generations-after", type=non_negative_int, default=20)
-    p.add_argument("--trials", type=positive_int, default=1000, help="trials per generation")
-    p.add_argument("--new-goal", type=float_tuple(2, "--new-goal"), default=DEFAULT_NEW_GOAL,
-                   metavar="X,Y", help=f"goal after the change (default {DEFAULT_NEW_GOAL})")
-    p.add_argument("--new-orbit", type=float_tuple(3, "--new-orbit"),
-                   default=DEFAULT_NEW_ORBIT, metavar="CX,CY,R",
-                   help=f"obstacle orbit after the change (default {DEFAULT_NEW_ORBIT})")
+    p.add_argument("--generations-before", type=generations_before_int, default=30,
+                   help=f"1 to {MAX_GENERATIONS} (default 30)")
+    p.add_argument("--generations-after", type=generations_after_int, default=20,
+                   help=f"0 to {MAX_GENERATIONS} (default 20)")
+    p.add_argument("--trials", type=trials_int, default=1000,
+                   help=f"trials per generation, 1 to {MAX_TRIALS} (default 1000)")
+    p.add_argument("--new-goal", type=float_tuple(2, "--new-goal"), metavar="X,Y",
+                   help=f"goal after the change, --case goal only (default {DEFAULT_NEW_GOAL})")
+    p.add_argument("--new-orbit", type=float_tuple(3, "--new-orbit"), metavar="CX,CY,R",
+                   help="obstacle orbit after the change, --case orbit only (default "
+                        f"{DEFAULT_NEW_ORBIT})")
     p.add_argument("--preset", choices=tuple(PRESETS), default=DEFAULT_PRESET,
                    help=f"choices the paper leaves open (default {DEFAULT_PRESET}): " +
                    "; ".join(f"{k}: {v.summary}" for k, v in PRESETS.items()))
@@ -178,21 +186,28 @@ def parser() -> argparse.ArgumentParser:
 
 
 def config_from_args(args: argparse.Namespace) -> ArmExperimentConfig:
+    """The run's configuration; raises ValueError on a change the case does not make."""
+    other = {"goal": ("--new-orbit", args.new_orbit), "orbit": ("--new-goal", args.new_goal)}
+    flag, value = other[args.case]
+    if value is not None:
+        raise ValueError(f"{flag} changes the {flag[6:]}, which --case {args.case} keeps: "
+                         f"use --case {flag[6:]}, or drop {flag}")
     return ArmExperimentConfig(
         case=args.case, seed=args.seed, backend=args.backend,
         generations_before=args.generations_before, generations_after=args.generations_after,
-        trials=args.trials, new_goal=args.new_goal, new_orbit=args.new_orbit,
-        preset=args.preset, video=args.video)
+        trials=args.trials, new_goal=args.new_goal or DEFAULT_NEW_GOAL,
+        new_orbit=args.new_orbit or DEFAULT_NEW_ORBIT, preset=args.preset, video=args.video)
 
 
 def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int:
     args = parser().parse_args(argv)
-    cfg = config_from_args(args)
+    prog = parser().prog
     try:
+        cfg = config_from_args(args)
         run = build_run(cfg, args.out)
-        check_out_dir(args.out, run.record, args.resume)
-    except (ValueError, RunDirError) as err:
-        fail(str(err), prog=parser().prog)
+        run.check(resume=args.resume)
+    except ValueError as err:  # RunDirError included
+        fail(str(err), prog=prog)
     if not args.quiet:
         sections = {"qdsega": run.qdsega, "ga": run.ga, "arm": run.task_for(1).config}
         if cfg.backend == "physics":
@@ -205,10 +220,13 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
                 f"{float(row['success_rate']):.2f}")
 
     b = cfg.generations_before
-    return run_and_report(run, resume=args.resume, stop_after=stop_after, quiet=args.quiet,
-                          make_figures=lambda: make_figures(args.out, cfg),
-                          report_at={b, b + 1, b + 2, b + 5, cfg.n_generations},
-                          format_row=format_row)
+    try:
+        return run_and_report(run, resume=args.resume, stop_after=stop_after, quiet=args.quiet,
+                              make_figures=lambda: make_figures(args.out, cfg),
+                              report_at={b, b + 1, b + 2, b + 5, cfg.n_generations},
+                              format_row=format_row)
+    except RunDirError as err:  # e.g. another process took the directory meanwhile
+        fail(str(err), prog=prog)
 
 
 if __name__ == "__main__":

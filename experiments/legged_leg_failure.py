@@ -12,23 +12,30 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 from qdsega.cli import (
+    MAX_GENERATIONS,
+    MAX_TRIALS,
     OneLineParser,
     fail,
-    non_negative_int,
-    positive_int,
+    generations_after_int,
+    generations_before_int,
+    out_dir,
     print_configuration,
     run_and_report,
     run_record,
+    seed_int,
+    trials_int,
 )
-from qdsega.runner import Run, RunDirError, check_out_dir
+from qdsega.runner import Run, RunDirError
 from qdsega.tasks.legged.config import DEFAULT_PRESET, PRESETS, parse_legs
 from qdsega.tasks.legged.minimal import LeggedMinimalTask
+from qdsega.tasks.legged.stance import check_can_stand
 
 DEFAULT_BROKEN_LEGS = (1, 3)  # paper: legs 1 and 3 (both on the left)
 
@@ -139,21 +146,38 @@ def make_figures(out: Path, cfg: LeggedExperimentConfig) -> list[Path]:
     ]
 
 
+def broken_legs_arg(text: str) -> tuple[int, ...]:
+    """An argparse type: distinct legs 1-12, comma-separated, in the digits 0-9."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("names no leg: give the legs that break, 1-12, e.g. "
+                                         "1,3")
+    if not re.fullmatch(r"[0-9, ]+", text):
+        raise argparse.ArgumentTypeError(f"legs are comma-separated numbers 1-12 in the "
+                                         f"digits 0-9, got {text!r}")
+    try:
+        return parse_legs(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
 def parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="python -m experiments.legged_leg_failure",
                       description=__doc__.split("\n\n")[0])
     p.add_argument("--backend", choices=("minimal", "physics"), default="minimal",
                    help="minimal = Svinin's minimal model (default); physics = MuJoCo "
                         "(models/legged12)")
-    p.add_argument("--seed", type=non_negative_int, default=0)
-    p.add_argument("--out", type=Path, required=True, help="run directory (must be new, "
+    p.add_argument("--seed", type=seed_int, default=0, help="0 to 2^63-1 (default 0)")
+    p.add_argument("--out", type=out_dir, required=True, help="run directory (must be new, "
                    "or an unfinished run with --resume)")
-    p.add_argument("--generations-before", type=positive_int, default=100)
-    p.add_argument("--generations-after", type=non_negative_int, default=100)
-    p.add_argument("--trials", type=positive_int, default=10_000, help="trials per generation")
-    p.add_argument("--broken-legs", default="1,3", metavar="LEGS",
+    p.add_argument("--generations-before", type=generations_before_int, default=100,
+                   help=f"1 to {MAX_GENERATIONS} (default 100)")
+    p.add_argument("--generations-after", type=generations_after_int, default=100,
+                   help=f"0 to {MAX_GENERATIONS} (default 100)")
+    p.add_argument("--trials", type=trials_int, default=10_000,
+                   help=f"trials per generation, 1 to {MAX_TRIALS} (default 10000)")
+    p.add_argument("--broken-legs", type=broken_legs_arg, default="1,3", metavar="LEGS",
                    help="legs that break, comma-separated, 1-12: odd left, even right, front "
-                        "to back (default 1,3)")
+                        "to back (default 1,3); the rest must be able to stand")
     p.add_argument("--preset", choices=tuple(PRESETS), default=DEFAULT_PRESET,
                    help=f"choices the paper leaves open (default {DEFAULT_PRESET}): " +
                    "; ".join(f"{k}: {v.summary}" for k, v in PRESETS.items()))
@@ -167,18 +191,16 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int:
     args = parser().parse_args(argv)
     prog = parser().prog
-    try:
-        legs = parse_legs(args.broken_legs)
-    except ValueError as err:
-        fail(f"--broken-legs: {err}", prog=prog)
+    legs = args.broken_legs
     cfg = LeggedExperimentConfig(
         seed=args.seed, backend=args.backend, generations_before=args.generations_before,
         generations_after=args.generations_after, trials=args.trials, broken_legs=legs,
         preset=args.preset, video=args.video)
     try:
+        check_can_stand(PRESETS[cfg.preset].legged, legs)
         run = build_run(cfg, args.out)
-        check_out_dir(args.out, run.record, args.resume)
-    except (ValueError, RunDirError) as err:
+        run.check(resume=args.resume)
+    except ValueError as err:  # RunDirError included
         fail(str(err), prog=prog)
     if not args.quiet:
         preset = PRESETS[cfg.preset]
@@ -195,9 +217,12 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
                 f"{float(row['tumble_rate']):.3f}, actions {row['n_actions']}")
 
     b = cfg.generations_before
-    return run_and_report(run, resume=args.resume, stop_after=stop_after, quiet=args.quiet,
-                          make_figures=lambda: make_figures(args.out, cfg),
-                          report_at={b, b + 1, cfg.n_generations}, format_row=format_row)
+    try:
+        return run_and_report(run, resume=args.resume, stop_after=stop_after, quiet=args.quiet,
+                              make_figures=lambda: make_figures(args.out, cfg),
+                              report_at={b, b + 1, cfg.n_generations}, format_row=format_row)
+    except RunDirError as err:  # e.g. another process took the directory meanwhile
+        fail(str(err), prog=prog)
 
 
 if __name__ == "__main__":

@@ -23,28 +23,44 @@ from tqdm import tqdm
 
 from experiments import arm_environment_change as arm
 from experiments import legged_leg_failure as legged
-from qdsega.cli import OneLineParser, fail
+from qdsega.cli import (
+    MAX_SEED,
+    MAX_TRIALS,
+    OneLineParser,
+    ascii_int,
+    bounded_int,
+    fail,
+    out_dir,
+    trials_int,
+)
 from qdsega.io import read_csv, read_json, write_csv
-from qdsega.runner import CONFIG, SUMMARY
+from qdsega.runner import CONFIG, SUMMARY, RunDirError, check_writable
 from qdsega.tasks.arm.config import PRESETS as ARM_PRESETS
 from qdsega.tasks.legged.config import PRESETS as LEGGED_PRESETS
 from qdsega.tasks.legged.minimal import leg_transition_counts
 
 ARM_CASES = ("goal", "orbit")
+MAX_SEEDS = 1000  # seeds in one sweep
+MAX_JOBS = 1024
 
 
 def _seeds(text: str) -> list[int]:
     try:
         if "-" in text:
-            lo, hi = (int(v) for v in text.split("-"))
-            seeds = list(range(lo, hi + 1))
+            lo, hi = (ascii_int(v) for v in text.split("-"))
+            if not 0 <= lo <= hi:
+                raise ValueError
+            count = hi - lo + 1
         else:
-            seeds = [int(v) for v in text.split(",")]
+            values = [ascii_int(v) for v in text.split(",")]
+            lo, hi, count = min(values), max(values), len(values)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"seeds look like 0-4 or 0,2,5; got {text!r}") from None
-    if not seeds or min(seeds) < 0:
-        raise argparse.ArgumentTypeError(f"seeds must be >= 0; got {text!r}")
-    return seeds
+        raise argparse.ArgumentTypeError(f"seeds look like 0-4 or 0,2,5 (digits 0-9, the "
+                                         f"first <= the last); got {text!r}") from None
+    if lo < 0 or hi > MAX_SEED or count > MAX_SEEDS:
+        raise argparse.ArgumentTypeError(f"seeds must be 0 to 2^63-1, at most {MAX_SEEDS} of "
+                                         f"them; got {text!r}")
+    return list(range(lo, hi + 1)) if "-" in text else values
 
 
 EXPERIMENTS = ("arm", "legged")
@@ -195,24 +211,29 @@ def _markdown(rows: list[dict], marks: tuple[int, ...]) -> str:
 
 def parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="python -m experiments.reproduce", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--seeds", type=_seeds, default=list(range(5)), help="e.g. 0-4 (default)")
+    p.add_argument("--out", type=out_dir, required=True)
+    p.add_argument("--seeds", type=_seeds, default=list(range(5)),
+                   help=f"e.g. 0-4 (default) or 0,2,5; 0 to 2^63-1, at most {MAX_SEEDS}")
     p.add_argument("--presets", type=_presets, default=list(ARM_PRESETS),
                    help=f"comma-separated (default {','.join(ARM_PRESETS)})")
     p.add_argument("--experiments", type=_experiments, default=list(EXPERIMENTS),
                    help=f"comma-separated (default {','.join(EXPERIMENTS)})")
-    p.add_argument("--trials", type=int, default=None,
-                   help="trials per generation (default: the paper's, 1000 arm, 10000 legged)")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs in parallel")
+    p.add_argument("--trials", type=trials_int, default=None,
+                   help=f"trials per generation, 1 to {MAX_TRIALS} (default: the paper's, "
+                        "1000 arm, 10000 legged)")
+    p.add_argument("--jobs", type=bounded_int(1, MAX_JOBS), default=os.cpu_count() or 1,
+                   help=f"runs in parallel, 1 to {MAX_JOBS} (default: the CPUs)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    if (args.trials is not None and args.trials < 1) or args.jobs < 1:
-        fail("--trials and --jobs must be >= 1", prog=parser().prog)
     if args.out.exists() and not args.out.is_dir():
         fail(f"--out {args.out} is not a directory", prog=parser().prog)
+    try:
+        check_writable(args.out)
+    except RunDirError as err:
+        fail(str(err), prog=parser().prog)
     args.out.mkdir(parents=True, exist_ok=True)
     trials = [] if args.trials is None else ["--trials", str(args.trials)]
     jobs = []

@@ -4,11 +4,26 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import platform
+import re
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from importlib import metadata
+from pathlib import Path
 from typing import Any, NoReturn
+
+#: Bounds of the counts a command line takes. The compiled loops count in int64 (trials x
+#: steps, visits), so every bound is far inside what they hold; each is also a sane limit
+#: (1000 x the paper's largest), so a typo cannot start a run that never ends.
+MAX_TRIALS = 10_000_000  # per generation; the paper: 1000 (arm), 10000 (legged)
+MAX_GENERATIONS = 100_000  # per phase; the paper: 30 + 20 (arm), 100 + 100 (legged)
+MAX_SEED = 2**63 - 1  # what an int64 holds
+
+# Numbers are ASCII: Python's int() and float() also read other scripts' digits ("\u0661",
+# "\uff10.5") and "1_000"; a command line here takes only 0-9, sign, point and exponent.
+_INT = re.compile(r"[+-]?[0-9]+")
+_FLOAT = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?")
 
 
 class UsageError(ValueError):
@@ -16,10 +31,32 @@ class UsageError(ValueError):
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are a single line on stderr and exit status 2."""
+    """An ArgumentParser whose errors are a single line on stderr and exit status 2.
+
+    A value that starts with a minus sign and a digit (``--new-goal -0.3,0.9``) is taken as
+    the option's value, not as an option: argparse alone reads only a lone negative number
+    (``-0.3``) so, and refuses a list of them without ``=``.
+    """
 
     def error(self, message: str) -> NoReturn:
         fail(message, prog=self.prog)
+
+    def parse_known_args(self, args: Sequence[str] | None = None,
+                         namespace: argparse.Namespace | None = None):
+        args = list(sys.argv[1:] if args is None else args)
+        takes_value = {s for a in self._actions if a.option_strings and a.nargs is None
+                       for s in a.option_strings}
+        joined: list[str] = []
+        i = 0
+        while i < len(args):
+            if (args[i] in takes_value and i + 1 < len(args)
+                    and re.match(r"-\.?[0-9]", args[i + 1])):
+                joined.append(f"{args[i]}={args[i + 1]}")
+                i += 2
+            else:
+                joined.append(args[i])
+                i += 1
+        return super().parse_known_args(joined, namespace)
 
 
 def fail(message: str, prog: str | None = None) -> NoReturn:
@@ -27,41 +64,65 @@ def fail(message: str, prog: str | None = None) -> NoReturn:
     raise SystemExit(2)
 
 
+def ascii_int(text: str) -> int:
+    """An integer written in ASCII digits (an optional sign); raises ValueError otherwise."""
+    if not _INT.fullmatch(text.strip()):
+        raise ValueError(f"expected an integer in the digits 0-9, got {text!r}")
+    return int(text)
+
+
+def ascii_float(text: str) -> float:
+    """A finite number written in ASCII (``-0.3``, ``1e-2``); raises ValueError otherwise."""
+    value = float(text) if _FLOAT.fullmatch(text.strip()) else math.nan
+    if not math.isfinite(value):
+        raise ValueError(f"expected a finite number in the digits 0-9, got {text!r}")
+    return value
+
+
 def float_tuple(n: int, name: str):
-    """An argparse type: ``n`` comma-separated floats, e.g. ``0.5,0.5``."""
+    """An argparse type: ``n`` comma-separated finite numbers, e.g. ``0.5,0.5``."""
 
     def parse(text: str) -> tuple[float, ...]:
+        parts = text.split(",")
         try:
-            values = tuple(float(v) for v in text.split(","))
+            values = tuple(ascii_float(v) for v in parts)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be {n} comma-separated numbers, "
-                                             f"got {text!r}") from None
-        if len(values) != n or not all(v == v and abs(v) != float("inf") for v in values):
+            values = ()
+        if len(values) != n:
             raise argparse.ArgumentTypeError(f"{name} must be {n} comma-separated finite "
-                                             f"numbers, got {text!r}")
+                                             f"numbers in the digits 0-9, got {text!r}")
         return values
 
     return parse
 
 
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+def bounded_int(low: int, high: int):
+    """An argparse type: an integer ``low <= n <= high`` in ASCII digits."""
+
+    def parse(text: str) -> int:
+        try:
+            value = ascii_int(text)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"expected an integer from {low} to {high}, "
+                                             f"got {text}")
+        return value
+
+    return parse
 
 
-def non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
+seed_int = bounded_int(0, MAX_SEED)
+trials_int = bounded_int(1, MAX_TRIALS)
+generations_before_int = bounded_int(1, MAX_GENERATIONS)
+generations_after_int = bounded_int(0, MAX_GENERATIONS)
+
+
+def out_dir(text: str) -> Path:
+    """An argparse type: a run directory; the empty string is refused (it would mean '.')."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a directory, got an empty string")
+    return Path(text)
 
 
 def run_record(experiment: str, cfg: Any, preset: Any, qdsega: Any, seed: int,
@@ -94,11 +155,12 @@ def print_configuration(header: str, reasons: dict[str, str], sections: dict[str
 def run_and_report(run: Any, *, resume: bool, stop_after: int | None, quiet: bool,
                    make_figures: Callable[[], Any], report_at: set[int],
                    format_row: Callable[[dict[str, Any]], str]) -> int:
-    """Run to the end (or ``stop_after``), draw the figures, print the chosen generations."""
-    rows = run.run(resume=resume, stop_after=stop_after)
-    if stop_after is not None and len(rows) < run.n_generations:
+    """Run to the end (or ``stop_after``), the figures drawn before ``summary.json`` is
+    written (so a run killed between them is finished by ``--resume``), then print the
+    chosen generations."""
+    rows = run.run(resume=resume, stop_after=stop_after, finish=make_figures, quiet=quiet)
+    if len(rows) < run.n_generations:
         return 0
-    make_figures()
     if not quiet:
         for row in rows:
             if int(row["generation"]) in report_at:

@@ -8,16 +8,24 @@ A run directory holds (see ``README.md``):
   population, the random generator's state, the kept Q-table; ``resume`` continues from it
   and ends with exactly the files of an uninterrupted run (``wall_s`` aside);
 * ``episodes/genNNN.json`` the greedy behaviour at the recorded generations;
-* ``summary.json``  written last: its presence marks a finished run.
+* ``run.lock``      the lock (``fcntl.flock``, exclusive) of the process running in the
+  directory, so two processes cannot share a run; it holds that process's id;
+* ``summary.json``  written last, after the figures: its presence marks a finished run.
 
-A killed run loses at most the generation in progress.
+A killed run loses at most the generation in progress; ``resume`` also finishes a run whose
+generations are all done but whose figures or summary are not. A directory that cannot be
+resumed (a damaged checkpoint, a lost ``metrics.csv``) is refused in one line naming the file,
+before anything is written.
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
+import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,6 +38,7 @@ from tqdm import tqdm
 from qdsega.config import GAConfig, QDSEGAConfig
 from qdsega.ga import initial_population, reproduce
 from qdsega.io import read_csv, read_json, read_npz, write_csv, write_json, write_npz
+from qdsega.policy import policy_path, save_policy
 from qdsega.tasks.base import Task
 from qdsega.upper_agent import Memory, learn_generation
 
@@ -37,6 +46,11 @@ CHECKPOINT = "checkpoint.npz"
 METRICS = "metrics.csv"
 CONFIG = "config.json"
 SUMMARY = "summary.json"
+LOCK = "run.lock"
+EPISODES = "episodes"
+#: what a run directory may hold and still count as empty: the lock, and a config.json that
+#: a process killed at its very start was writing
+_NOT_A_RUN_YET = {LOCK, CONFIG + ".tmp"}
 
 
 class RunDirError(ValueError):
@@ -49,27 +63,133 @@ def config_digest(record: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(core, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def check_out_dir(out: Path, record: dict[str, Any], resume: bool) -> None:
-    """Refuse a directory that would lose or mix results; never writes.
+def _why(err: BaseException) -> str:
+    """``BadZipFile: File is not a zip file``: an exception in a few words, one line."""
+    text = str(err).strip().splitlines()
+    return type(err).__name__ + (f": {text[0][:100]}" if text else "")
+
+
+def check_out_dir(out: Path, record: dict[str, Any], resume: bool, *,
+                  locked: bool = False) -> None:
+    """Refuse a directory that would lose or mix results, or cannot be written; leaves
+    nothing behind (the write test is a directory made and removed at once).
+
+    ``locked``: the caller holds the directory's lock (skips the test for another process).
 
     Raises:
-        RunDirError: ``out`` holds a finished run; holds an unfinished run and ``resume``
+        RunDirError: ``out`` is not a directory or cannot be written in; is in use by
+            another process; holds a finished run; holds an unfinished run and ``resume``
             is not set; is a non-empty directory of something else; or holds a run of
-            another configuration.
+            another configuration or an unreadable ``config.json``.
     """
     out = Path(out)
-    if out.exists() and not out.is_dir():
+    try:
+        entries = set(os.listdir(out)) if out.is_dir() else None
+        exists = out.exists()
+    except OSError as err:
+        raise RunDirError(f"--out {out}: {err.strerror or _why(err)}") from None
+    if exists and entries is None:
         raise RunDirError(f"--out {out} exists and is not a directory")
-    if not out.exists() or not any(out.iterdir()):
-        return
-    if (out / SUMMARY).exists():
-        raise RunDirError(f"--out {out} holds a finished run; choose another directory")
-    if not (out / CONFIG).exists():
-        raise RunDirError(f"--out {out} is not empty and holds no run")
-    if not resume:
-        raise RunDirError(f"--out {out} holds an unfinished run; add --resume to continue it")
-    if config_digest(read_json(out / CONFIG)) != config_digest(record):
-        raise RunDirError(f"--out {out} holds a run of another configuration; cannot resume")
+    if entries and not locked and _in_use(out):
+        raise RunDirError(_in_use_message(out))
+    if entries and not entries <= _NOT_A_RUN_YET:
+        if SUMMARY in entries:
+            raise RunDirError(f"--out {out} holds a finished run; choose another directory")
+        if CONFIG not in entries:
+            raise RunDirError(f"--out {out} is not empty and holds no run")
+        if not resume:
+            raise RunDirError(f"--out {out} holds an unfinished run; add --resume to continue "
+                              "it")
+        try:
+            digest = config_digest(read_json(out / CONFIG))
+        except Exception as err:  # whatever is wrong, the file is unusable
+            raise RunDirError(f"{out / CONFIG} is damaged ({_why(err)}): the run cannot be "
+                              "resumed; choose a new --out") from None
+        if digest != config_digest(record):
+            raise RunDirError(f"--out {out} holds a run of another configuration; cannot "
+                              "resume")
+    check_writable(out)
+
+
+def check_writable(out: Path) -> None:
+    """Make and remove a directory in ``out`` (or its nearest existing ancestor)."""
+    where = Path(os.path.abspath(out))
+    try:
+        while not where.exists():
+            where = where.parent
+    except OSError as err:  # e.g. a name too long
+        raise RunDirError(f"--out {out}: {err.strerror or _why(err)}") from None
+    if not where.is_dir():
+        raise RunDirError(f"--out {out}: {where} is not a directory")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".qdsega-write-test-", dir=where))
+    except OSError as err:
+        raise RunDirError(f"--out {out}: cannot write in {where} ({err.strerror})") from None
+
+
+def _in_use(out: Path) -> bool:
+    """Whether another process holds ``out``'s lock (tested without keeping it)."""
+    try:
+        fd = os.open(out / LOCK, os.O_RDONLY)
+    except FileNotFoundError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)  # releases the shared lock if it was taken
+
+
+def _in_use_message(out: Path) -> str:
+    try:
+        pid = (Path(out) / LOCK).read_text().strip() or "?"
+    except OSError:
+        pid = "?"
+    return (f"--out {out} is in use by another process (pid {pid}); wait for it to end or "
+            "choose another directory")
+
+
+class RunLock:
+    """An exclusive lock on a run directory (``flock`` on ``run.lock``), not waiting.
+
+    Closing the file releases it, so a killed process never leaves the directory locked.
+    The file stays: removing it would let a process that opened it before the removal and
+    one that creates it anew both hold "the" lock.
+    """
+
+    def __init__(self, out: Path) -> None:
+        self.out = Path(out)
+        self._fd: int | None = None
+
+    def __enter__(self) -> RunLock:
+        fd = os.open(self.out / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise RunDirError(_in_use_message(self.out)) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd = fd
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+@dataclass
+class _Resumed:
+    """What a run continues from: the state after generation ``done``."""
+
+    done: int
+    population: np.ndarray
+    rng_state: dict[str, Any]
+    memory: Memory | None
+    rows: list[dict[str, Any]]
 
 
 @dataclass
@@ -122,65 +242,177 @@ class Run:
                           mem_visits=memory.visits)
         write_npz(self.out / CHECKPOINT, arrays)
 
-    def _load_checkpoint(self, rng: np.random.Generator) -> tuple[int, np.ndarray, Memory | None]:
-        ck = read_npz(self.out / CHECKPOINT)
-        if str(ck["config_digest"]) != config_digest(self.record):
-            raise RunDirError(f"{self.out / CHECKPOINT} belongs to another configuration")
-        rng.bit_generator.state = json.loads(str(ck["rng_state"]))
-        memory = None
-        if "mem_q" in ck:
-            memory = Memory(ck["mem_states"], ck["mem_actions"], ck["mem_q"], ck["mem_visits"])
-        return int(ck["generation"]), ck["population"], memory
+    def check(self, *, resume: bool) -> None:
+        """Everything ``run`` would refuse, refused now, reading only (see ``check_out_dir``;
+        with ``resume``, the checkpoint and the files it continues are read and checked)."""
+        check_out_dir(self.out, self.record, resume)
+        if resume and (self.out / CHECKPOINT).exists():
+            self._resumed()
 
-    def run(self, *, resume: bool = False, stop_after: int | None = None) -> list[dict[str, Any]]:
-        """Run (or continue) the schedule; returns the metric rows.
+    def _damaged(self, path: Path, why: str) -> RunDirError:
+        return RunDirError(f"{path} {why}; delete {self.out / CHECKPOINT} to rerun the run "
+                           "from generation 1 with --resume, or choose a new --out")
+
+    def _resumed(self) -> _Resumed:
+        """The state in ``checkpoint.npz`` and the rows before it, each file checked.
+
+        Raises:
+            RunDirError: a file is unreadable, of another run, or does not match the others.
+        """
+        path = self.out / CHECKPOINT
+        try:
+            ck = read_npz(path)
+            digest, done = str(ck["config_digest"]), int(ck["generation"])
+            population = ck["population"]
+            rng_state = json.loads(str(ck["rng_state"]))
+            np.random.default_rng(0).bit_generator.state = rng_state  # refuses a bad one
+            memory = None
+            if self.qdsega.keep_q:
+                memory = Memory(ck["mem_states"], ck["mem_actions"], ck["mem_q"],
+                                ck["mem_visits"])
+        except Exception as err:  # a damaged zip fails in many ways
+            raise self._damaged(path, f"is damaged ({_why(err)})") from None
+        if digest != config_digest(self.record):
+            raise self._damaged(path, "belongs to a run of another configuration")
+        if not 1 <= done <= self.n_generations:
+            raise self._damaged(path, f"is at generation {done}, outside 1..{self.n_generations}")
+        sizes = self.task_for(min(done + 1, self.n_generations)).alphabet_sizes
+        if (population.dtype.kind not in "iu" or population.shape
+                != (self.ga.population_size, len(sizes)) or population.min() < 0
+                or np.any(population >= sizes)):
+            raise self._damaged(path, "holds a population this run cannot have")
+        if memory is not None and (memory.q.ndim != 3 or memory.visits.shape != memory.q.shape[:2]
+                                   or memory.q.shape[0] != len(memory.states)
+                                   or memory.q.shape[2] != len(memory.actions)):
+            raise self._damaged(path, "holds a Q-table whose shapes do not match")
+        return _Resumed(done, population, rng_state, memory, self._rows_before(done))
+
+    def _rows_before(self, done: int) -> list[dict[str, Any]]:
+        """The metric rows of generations 1..done, and their episodes, checked."""
+        path = self.out / METRICS
+        try:
+            rows = read_csv(path)[:done]
+            generations = [int(r["generation"]) for r in rows]
+        except FileNotFoundError:
+            raise self._damaged(path, f"is missing (the checkpoint is at generation {done})"
+                                ) from None
+        except Exception as err:
+            raise self._damaged(path, f"is damaged ({_why(err)})") from None
+        if generations != list(range(1, done + 1)):
+            raise self._damaged(path, f"holds {len(rows)} of the {done} generations the "
+                                "checkpoint has done")
+        for g in sorted(g for g in self.record_at if g <= done):
+            episode = self.out / EPISODES / f"gen{g:03d}.json"
+            try:
+                ok = read_json(episode)["generation"] == g
+            except FileNotFoundError:
+                raise self._damaged(episode, "is missing") from None
+            except Exception:
+                ok = False
+            if not ok:
+                raise self._damaged(episode, "is damaged")
+        return rows
+
+    def run(self, *, resume: bool = False, stop_after: int | None = None,
+            finish: Callable[[], Any] | None = None, quiet: bool = False
+            ) -> list[dict[str, Any]]:
+        """Run (or continue) the schedule, then ``finish()`` (the figures), then write
+        ``summary.json``; returns the metric rows. The directory is locked meanwhile.
 
         ``stop_after`` ends the call after that many generations as if the process had been
-        killed right after a checkpoint (used by the tests of ``resume``).
+        killed right after a checkpoint (used by the tests of ``resume``). ``quiet``: no
+        progress (a bar on a terminal, else one line a generation on stderr).
+
+        Raises:
+            RunDirError: as ``check``, or another process holds the directory.
         """
         check_out_dir(self.out, self.record, resume)
-        self.out.mkdir(parents=True, exist_ok=True)
-        (self.out / "episodes").mkdir(exist_ok=True)
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise RunDirError(f"--out {self.out}: {err.strerror or _why(err)}") from None
+        with RunLock(self.out):
+            check_out_dir(self.out, self.record, resume, locked=True)  # as it is now, locked
+            rows, done = self._generations(resume, stop_after, quiet)
+            if done < self.n_generations:
+                return rows
+            if finish is not None:
+                finish()
+            write_json(self.out / SUMMARY, {"generations": self.n_generations,
+                                            "finished": True})
+        return rows
+
+    def _generations(self, resume: bool, stop_after: int | None, quiet: bool
+                     ) -> tuple[list[dict[str, Any]], int]:
+        """The generations still to do; returns the rows and the last generation done."""
         rng = np.random.default_rng(self.seed)
-        rows: list[dict[str, Any]] = []
-        memory: Memory | None = None
         if resume and (self.out / CHECKPOINT).exists():
-            done, population, memory = self._load_checkpoint(rng)
-            rows = read_csv(self.out / METRICS)[:done]
+            state = self._resumed()
+            rng.bit_generator.state = state.rng_state
+            done, population, memory, rows = state.done, state.population, state.memory, \
+                state.rows
         else:
             write_json(self.out / CONFIG, self.record)
-            done = 0
+            done, memory, rows = 0, None, []
             population = initial_population(self.ga, self.task_for(1).alphabet_sizes,
                                             self.task_for(1).is_lethal, rng)
-        bar = tqdm(total=self.n_generations, initial=done, desc=self.label, unit="gen",
-                   disable=not sys.stderr.isatty(), file=sys.stderr)
+        (self.out / EPISODES).mkdir(exist_ok=True)
+        progress = _Progress(self.label, self.n_generations, done, quiet)
         for g in range(done + 1, self.n_generations + 1):
-            start = time.perf_counter()
-            task = self.task_for(g)
-            gen = learn_generation(task, population, self.qdsega, rng, memory)
-            extras = task.metrics(gen.subset, gen.q, gen.stats, rng)
-            if g in self.record_at:
-                write_json(self.out / "episodes" / f"gen{g:03d}.json",
-                           {"generation": g, "phase": self.phase_for(g),
-                            **task.record(gen.subset, gen.q)})
-                if self.on_record is not None:
-                    self.on_record(g, task, gen.subset, gen.q)
-            population = reproduce(population, gen.individual_fitness(self.ga.duplicate_fitness),
-                                   self.ga, task.alphabet_sizes, task.is_lethal, rng)
-            memory = gen.memory() if self.qdsega.keep_q else None
-            rows.append({
-                "generation": g, "phase": self.phase_for(g), "gain": gen.stats.gain,
-                "n_actions": gen.subset.n_actions, "n_states": gen.subset.n_states,
-                "fitness_max": float(gen.fit.max()), "fitness_mean": float(gen.fit.mean()),
-                **extras, "wall_s": round(time.perf_counter() - start, 4),
-            })
+            row, population, memory = self._generation(g, population, memory, rng)
+            rows.append(row)
             write_csv(self.out / METRICS, rows)
             self._save_checkpoint(g, population, rng, memory)
-            bar.update(1)
-            bar.set_postfix(gain=f"{gen.stats.gain:+.2f}", actions=gen.subset.n_actions)
+            progress.update(row)
             if stop_after is not None and g >= stop_after and g < self.n_generations:
-                bar.close()
-                return rows
-        bar.close()
-        write_json(self.out / SUMMARY, {"generations": self.n_generations, "finished": True})
-        return rows
+                progress.close()
+                return rows, g
+        progress.close()
+        return rows, self.n_generations
+
+    def _generation(self, g: int, population: np.ndarray, memory: Memory | None,
+                    rng: np.random.Generator) -> tuple[dict[str, Any], np.ndarray, Memory | None]:
+        """Learn, measure, record and reproduce generation ``g``."""
+        start = time.perf_counter()
+        task = self.task_for(g)
+        gen = learn_generation(task, population, self.qdsega, rng, memory)
+        extras = task.metrics(gen.subset, gen.q, gen.stats, rng)
+        if g in self.record_at:
+            write_json(self.out / EPISODES / f"gen{g:03d}.json",
+                       {"generation": g, "phase": self.phase_for(g),
+                        **task.record(gen.subset, gen.q)})
+            save_policy(policy_path(self.out, g), gen.subset, gen.q)
+            if self.on_record is not None:
+                self.on_record(g, task, gen.subset, gen.q)
+        population = reproduce(population, gen.individual_fitness(self.ga.duplicate_fitness),
+                               self.ga, task.alphabet_sizes, task.is_lethal, rng)
+        memory = gen.memory() if self.qdsega.keep_q else None
+        row = {
+            "generation": g, "phase": self.phase_for(g), "gain": gen.stats.gain,
+            "n_actions": gen.subset.n_actions, "n_states": gen.subset.n_states,
+            "fitness_max": float(gen.fit.max()), "fitness_mean": float(gen.fit.mean()),
+            **extras, "wall_s": round(time.perf_counter() - start, 4),
+        }
+        return row, population, memory
+
+
+class _Progress:
+    """A bar on a terminal; one plain line a generation on stderr otherwise (a log file);
+    nothing when ``quiet``."""
+
+    def __init__(self, label: str, total: int, done: int, quiet: bool) -> None:
+        self.label, self.total = label, total
+        self.lines = not quiet and not sys.stderr.isatty()
+        self.bar = tqdm(total=total, initial=done, desc=label, unit="gen", file=sys.stderr,
+                        disable=quiet or not sys.stderr.isatty())
+
+    def update(self, row: dict[str, Any]) -> None:
+        self.bar.update(1)
+        self.bar.set_postfix(gain=f"{row['gain']:+.2f}", actions=row["n_actions"])
+        if self.lines:
+            print(f"{self.label}: generation {row['generation']}/{self.total} ({row['phase']}), "
+                  f"gain {row['gain']:+.3f}, actions {row['n_actions']}, "
+                  f"{row['wall_s']:.2f} s", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        self.bar.close()
