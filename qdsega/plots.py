@@ -62,6 +62,18 @@ def plot_gain(runs: dict[str, list[dict[str, str]]], *, change_after: int, path:
     return _finish(ax, fig, path, ylabel="gain (total reward / total steps)", title=title)
 
 
+def _arm_limits(env: dict, poses: np.ndarray) -> tuple[tuple[float, float], ...]:
+    """The paper's view (-0.6..1.6 x -0.5..1.4), grown to hold the poses, the goal and the
+    whole orbit with its obstacle (``check_feasible`` keeps these within a few metres)."""
+    (cx, cy), (gx, gy) = env["orbit_center"], env["goal_center"]
+    orbit = env["orbit_radius"] + env["obstacle_radius"]
+    goal = env["goal_radius"]
+    points = np.asarray(poses, float).reshape(-1, 2)
+    xs = [-0.6, 1.6, cx - orbit, cx + orbit, gx - goal, gx + goal, *points[:, 0]]
+    ys = [-0.5, 1.4, cy - orbit, cy + orbit, gy - goal, gy + goal, *points[:, 1]]
+    return (min(xs), max(xs)), (min(ys), max(ys))
+
+
 def _draw_arm_record(ax: plt.Axes, record: dict) -> None:
     env = record["arm"]
     cx, cy = env["orbit_center"]
@@ -76,8 +88,9 @@ def _draw_arm_record(ax: plt.Axes, record: dict) -> None:
         ox, oy = cx + env["orbit_radius"] * np.cos(phase), cy + env["orbit_radius"] * np.sin(phase)
         ax.add_patch(plt.Circle((ox, oy), env["obstacle_radius"], color=colour, alpha=0.35))
     ax.set_aspect("equal")
-    ax.set_xlim(-0.6, 1.6)
-    ax.set_ylim(-0.5, 1.4)
+    (x0, x1), (y0, y1) = _arm_limits(env, poses)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
     ax.set_title(f"generation {record['generation']} ({record['phase']}): "
                  f"{record['episode']['outcome'].lower()}, greedy success "
                  f"{record['greedy_success_rate']:.0%}", fontsize=9)
