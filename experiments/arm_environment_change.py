@@ -33,8 +33,9 @@ from qdsega.cli import (
     trials_int,
 )
 from qdsega.runner import Run, RunDirError
-from qdsega.tasks.arm.config import DEFAULT_PRESET, PRESETS, ArmConfig
-from qdsega.tasks.arm.kinematic import ArmKinematicTask, check_feasible
+from qdsega.tasks.arm.config import DEFAULT_PRESET, PRESETS, ArmConfig, ArmPhysicsConfig
+from qdsega.tasks.arm.kinematic import check_feasible
+from qdsega.tasks.arm.task import ArmTask
 
 #: The goal after the change: above and left of the orbit, outside the obstacle's sweep
 #: (0.2 .. 0.4 from the orbit's centre) and 0.64 from the old goal, so no action that ends
@@ -87,15 +88,17 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         raise ValueError("--video renders the MuJoCo model: it needs --backend physics")
     physics = None
     if cfg.backend == "physics":
-        from qdsega.tasks.arm.physics import ArmPhysicsConfig, ArmPhysicsTask, TransitionCache
+        from qdsega.tasks.arm.physics import transition_cache
 
         physics = ArmPhysicsConfig()
-        cache = TransitionCache(arm_before.n_links)  # moves do not depend on goal or orbit
+        cache = transition_cache(arm_before.n_links)  # moves do not depend on goal or orbit
 
         def make(arm):
-            return ArmPhysicsTask(arm, physics, cache=cache)
+            return ArmTask.physics(arm, physics, cache=cache,
+                                   evaluation_steps=qd.max_steps_per_trial)
     else:
-        make = ArmKinematicTask
+        def make(arm):
+            return ArmTask.minimal(arm, evaluation_steps=qd.max_steps_per_trial)
     try:
         check_feasible(arm_before)
     except ValueError as err:
@@ -121,15 +124,13 @@ def _video_hook(out: Path):
     """Renders the greedy episode of a recorded generation into ``videos/genNNN.mp4``."""
 
     def render(generation: int, task, subset, q) -> None:
-        from qdsega.layered import Outcome
-        from qdsega.render import OffscreenRenderer, write_video
+        from qdsega.sim.render import OffscreenRenderer, write_video
         from qdsega.tasks.arm.physics import episode_frames
 
-        episodes = task.greedy_episodes(subset, q)
-        chosen = next((e for e in episodes if e.outcome == Outcome.GOAL), episodes[0])
-        renderer = OffscreenRenderer(task.model)
+        chosen, data, _ = task.chosen_episode(subset, q)
+        renderer = OffscreenRenderer(task.backend.model)
         try:
-            frames = episode_frames(task, subset, chosen, renderer, fps=30.0)
+            frames = episode_frames(task.backend, data, chosen, renderer, fps=30.0)
         finally:
             renderer.close()
         write_video(out / "videos" / f"gen{generation:03d}.mp4", frames, fps=30.0)
@@ -211,7 +212,7 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
     if not args.quiet:
         sections = {"qdsega": run.qdsega, "ga": run.ga, "arm": run.task_for(1).config}
         if cfg.backend == "physics":
-            sections["physics"] = run.task_for(1).physics
+            sections["physics"] = run.task_for(1).backend.config
         print_configuration(f"arm experiment, case {cfg.case}, preset {cfg.preset}, seed "
                             f"{cfg.seed}, out {args.out}", PRESETS[cfg.preset].reasons, sections)
 

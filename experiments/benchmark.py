@@ -71,50 +71,52 @@ def bench_arm_physics_rates(n_moves: int = 256, frames: int = 120) -> dict:
     import numpy as np
     from mujoco import rollout
 
-    from qdsega.render import OffscreenRenderer
+    from qdsega.sim.render import OffscreenRenderer
     from qdsega.tasks.arm.config import ArmConfig
-    from qdsega.tasks.arm.physics import ArmPhysicsTask, ramp
+    from qdsega.tasks.arm.physics import ArmPhysics, ramp
+    from qdsega.tasks.arm.task import gene_angles
 
-    task = ArmPhysicsTask(ArmConfig())
-    sim = task.simulator
+    arm = ArmConfig()
+    physics = ArmPhysics(arm)
+    sim = physics.simulator
     rng = np.random.default_rng(0)
-    q0 = task.angles(rng.integers(0, 9, (n_moves, 10)))
-    q1 = task.angles(rng.integers(0, 9, (n_moves, 10)))
+    q0 = gene_angles(rng.integers(0, 9, (n_moves, 10)), arm)
+    q1 = gene_angles(rng.integers(0, 9, (n_moves, 10)), arm)
     out = {"benchmark": "arm physics: transition evaluation and rendering",
            "nthread": sim.config.nthread, "moves": n_moves}
     for batch in (1, 64):
         sim.simulate(q0[:batch], q1[:batch])  # warm the thread pool
-        sim.mj_steps = 0
+        sim.batch.mj_steps = 0
         start = time.perf_counter()
         for i in range(0, n_moves, batch):
             sim.simulate(q0[i:i + batch], q1[i:i + batch])
-        ours = sim.mj_steps / (time.perf_counter() - start)
+        ours = sim.batch.mj_steps / (time.perf_counter() - start)
         # plain rollout: the same initial states, controls and step counts
-        omega = task.config.joint_speed
+        omega = arm.joint_speed
         steps = raw = 0
         start = time.perf_counter()
         for i in range(0, n_moves, batch):
             a, b = q0[i:i + batch], q1[i:i + batch]
             n = int(np.ceil((np.abs(b - a).max() / omega + sim.config.first_settle_s)
-                            / sim.dt)) + 1
-            t = np.arange(n) * sim.dt
+                            / sim.batch.dt)) + 1
+            t = np.arange(n) * sim.batch.dt
             control = np.stack([ramp(x, y, omega, t) for x, y in zip(a, b, strict=True)])
             initial = np.stack([sim.initial_state(x) for x in a])
-            rollout.rollout(sim.model, sim.datas, initial, control, nstep=n,
+            rollout.rollout(sim.model, sim.batch.datas, initial, control, nstep=n,
                             persistent_pool=True)
             steps += n * len(a)
         raw = steps / (time.perf_counter() - start)
         out[f"batch{batch}_mj_steps_per_s"] = round(ours)
         out[f"batch{batch}_rollout_mj_steps_per_s"] = round(raw)
         out[f"batch{batch}_ratio"] = round(ours / raw, 3)
-    renderer = OffscreenRenderer(task.model, 640, 480)
-    data = mujoco.MjData(task.model)
-    mujoco.mj_forward(task.model, data)
+    renderer = OffscreenRenderer(physics.model, 640, 480)
+    data = mujoco.MjData(physics.model)
+    mujoco.mj_forward(physics.model, data)
     renderer.render(data)
     start = time.perf_counter()
     for k in range(frames):
         data.qpos[:] = 0.01 * k
-        mujoco.mj_forward(task.model, data)
+        mujoco.mj_forward(physics.model, data)
         renderer.render(data)
     out["render_fps_640x480"] = round(frames / (time.perf_counter() - start), 1)
     out["render_backend"] = renderer.backend
@@ -145,26 +147,26 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
     import numpy as np
     from mujoco import rollout
 
-    from qdsega.tasks.legged.config import LeggedConfig
-    from qdsega.tasks.legged.physics import LeggedPhysicsTask, StepCache
+    from qdsega.tasks.legged.config import PRESETS, LeggedConfig
+    from qdsega.tasks.legged.physics import LeggedPhysics
 
-    task = LeggedPhysicsTask(LeggedConfig())
-    sim = task.simulator
+    physics = LeggedPhysics(LeggedConfig(),
+                            evaluation_steps=PRESETS["paper"].qdsega.max_steps_per_trial)
+    sim = physics.simulator
     rng = np.random.default_rng(0)
     before = rng.integers(1, 5, (n_steps, 12))
     before[: n_steps // 2] = 1  # half the steps from the initial stance, as trials start
     after = rng.integers(1, 5, (n_steps, 12))
-    task.rest(list(before))
-    initial = np.stack([task.cache.rest[StepCache.key(b)][0] for b in before])
+    initial = np.stack([physics.rest_state(b) for b in before])
     out = {"benchmark": "legged physics: step evaluation and support check",
            "nthread": sim.config.nthread, "steps": n_steps, "timestep_s": sim.dt}
     for batch in (1, 64):
         sim.simulate(initial[:batch], before[:batch], after[:batch])  # warm the pool
-        sim.mj_steps = 0
+        sim.batch.mj_steps = 0
         start = time.perf_counter()
         for i in range(0, n_steps, batch):
             sim.simulate(initial[i:i + batch], before[i:i + batch], after[i:i + batch])
-        ours = sim.mj_steps / (time.perf_counter() - start)
+        ours = sim.batch.mj_steps / (time.perf_counter() - start)
         steps = 0
         start = time.perf_counter()
         for i in range(0, n_steps, batch):
@@ -172,7 +174,7 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
             ramp_end = max(sim.schedule(x, y)[3] for x, y in zip(b, a, strict=True))
             n = int(np.ceil((ramp_end + sim.config.first_settle_s) / sim.dt)) + 1
             control = np.stack([sim.control(x, y, n) for x, y in zip(b, a, strict=True)])
-            rollout.rollout(sim.model, sim.datas, initial[i:i + batch], control, nstep=n,
+            rollout.rollout(sim.model, sim.batch.datas, initial[i:i + batch], control, nstep=n,
                             persistent_pool=True)
             steps += n * len(b)
         raw = steps / (time.perf_counter() - start)
@@ -182,7 +184,7 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
     # the support check alone, on the robot standing on all 12 feet (every row is read,
     # and the hull has the most points)
     stand = sim.control(before[0], before[0], 500)[None]
-    _, sensordata = rollout.rollout(sim.model, sim.datas, initial[:8], stand, nstep=500,
+    _, sensordata = rollout.rollout(sim.model, sim.batch.datas, initial[:8], stand, nstep=500,
                                     persistent_pool=True)
     sim.tumble_step(sensordata[0])  # compiled
     rows = 0

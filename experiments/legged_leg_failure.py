@@ -33,9 +33,14 @@ from qdsega.cli import (
     trials_int,
 )
 from qdsega.runner import Run, RunDirError
-from qdsega.tasks.legged.config import DEFAULT_PRESET, PRESETS, parse_legs
-from qdsega.tasks.legged.minimal import LeggedMinimalTask
+from qdsega.tasks.legged.config import (
+    DEFAULT_PRESET,
+    PRESETS,
+    LeggedPhysicsConfig,
+    parse_legs,
+)
 from qdsega.tasks.legged.stance import check_can_stand
+from qdsega.tasks.legged.task import LeggedTask
 
 DEFAULT_BROKEN_LEGS = (1, 3)  # paper: legs 1 and 3 (both on the left)
 
@@ -51,7 +56,6 @@ class LeggedExperimentConfig:
     trials: int = 10_000  # paper: 10000 trials per learning dynamics
     broken_legs: tuple[int, ...] = DEFAULT_BROKEN_LEGS
     preset: str = DEFAULT_PRESET
-    evaluation_steps: int = 30  # length of the greedy evaluation trial
     video: bool = False  # render the greedy gaits before the failure and at the end
 
     @property
@@ -72,22 +76,22 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
     qd = dataclasses.replace(preset.qdsega, trials_per_generation=cfg.trials)
     if cfg.video and cfg.backend != "physics":
         raise ValueError("--video renders the MuJoCo model: it needs --backend physics")
-    probe = LeggedMinimalTask(preset.legged, cfg.broken_legs)
+    probe = LeggedTask.minimal(preset.legged, cfg.broken_legs,
+                               evaluation_steps=qd.max_steps_per_trial)
     if min(probe.working_per_side) == 0:
         raise ValueError(f"--broken-legs {','.join(map(str, cfg.broken_legs))} leaves a side "
                          "without a working leg: the robot cannot stand")
     physics = None
     if cfg.backend == "physics":
-        from qdsega.tasks.legged.physics import LeggedPhysicsConfig, LeggedPhysicsTask
-
         physics = LeggedPhysicsConfig()
 
         def make(legs):
-            return LeggedPhysicsTask(preset.legged, legs, physics,
-                                     evaluation_steps=cfg.evaluation_steps)
+            return LeggedTask.physics(preset.legged, legs, physics,
+                                      evaluation_steps=qd.max_steps_per_trial)
     else:
         def make(legs):
-            return LeggedMinimalTask(preset.legged, legs, evaluation_steps=cfg.evaluation_steps)
+            return LeggedTask.minimal(preset.legged, legs,
+                                      evaluation_steps=qd.max_steps_per_trial)
     intact, broken = make(()), make(cfg.broken_legs)
     record = run_record(
         "legged_leg_failure", cfg, preset, qd, cfg.seed, legged=preset.legged, physics=physics,
@@ -114,14 +118,15 @@ def _video_hook(out: Path, generations: set[int]):
     def render(generation: int, task, subset, q) -> None:
         if generation not in generations:
             return
-        from qdsega.render import OffscreenRenderer, write_video
-        from qdsega.tasks.legged.physics import episode_frames
+        from qdsega.sim.render import OffscreenRenderer, write_video
+        from qdsega.tasks.legged.reference import episode_frames
 
         episode = task.greedy(subset, q)
         path = [int(subset.next_state[a]) for a in episode.actions]
-        renderer = OffscreenRenderer(task.model, camera="track")
+        renderer = OffscreenRenderer(task.backend.model, camera="track")
         try:
-            frames, fps = episode_frames(task, subset.states[path] + 1, renderer, fps=25.0)
+            frames, fps = episode_frames(task.backend, subset.states[path] + 1, renderer,
+                                         fps=25.0)
         finally:
             renderer.close()
         write_video(out / "videos" / f"gen{generation:03d}.mp4", frames, fps=fps)
@@ -208,7 +213,8 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
             f"legged experiment, broken legs {list(legs)}, preset {cfg.preset}, seed "
             f"{cfg.seed}, out {args.out}", preset.reasons,
             {"qdsega": run.qdsega, "ga": run.ga, "legged": preset.legged,
-             **({"physics": run.task_for(1).physics} if cfg.backend == "physics" else {})})
+             **({"physics": run.task_for(1).backend.config} if cfg.backend == "physics"
+                else {})})
 
     def format_row(row: dict) -> str:
         ratio = float(row["distance_per_step"]) / float(row["optimal_distance_per_step"])

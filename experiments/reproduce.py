@@ -37,7 +37,7 @@ from qdsega.io import read_csv, read_json, write_csv
 from qdsega.runner import CONFIG, SUMMARY, RunDirError, check_writable
 from qdsega.tasks.arm.config import PRESETS as ARM_PRESETS
 from qdsega.tasks.legged.config import PRESETS as LEGGED_PRESETS
-from qdsega.tasks.legged.minimal import leg_transition_counts
+from qdsega.tasks.legged.task import leg_transition_counts
 
 ARM_CASES = ("goal", "orbit")
 MAX_SEEDS = 1000  # seeds in one sweep

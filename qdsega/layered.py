@@ -38,3 +38,15 @@ class LowerAgentReason(IntEnum):
     TIMEOUT = 2  # not within tolerance (and at rest) before the timeout: blocked, too slow
     SATURATED = 3  # the actuator sat at its force limit without getting there
     DIVERGED = 4  # the simulation went non-finite
+
+
+# The same codes as plain module-level ints, which numba compiles in as constants: the
+# kernels import these rather than each defining its own.
+CONTINUE = int(Outcome.CONTINUE)
+GOAL = int(Outcome.GOAL)
+PENALTY = int(Outcome.PENALTY)
+LOWER_AGENT_PENALTY = int(Outcome.LOWER_AGENT_PENALTY)
+STEP_LIMIT = int(Outcome.STEP_LIMIT)
+MISSING = int(Outcome.MISSING)
+REACHED = int(LowerAgentReason.REACHED)
+OUT_OF_RANGE = int(LowerAgentReason.OUT_OF_RANGE)

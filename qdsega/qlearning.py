@@ -1,9 +1,9 @@
 """The learning dynamics: Q-learning (1) with Boltzmann roulette action choice, compiled.
 
 The trial loop knows no robot. A task supplies three compiled (numba ``njit``) kernels
-that share one ``data`` tuple of arrays and a float ``env`` vector (the continuous part of
-the world the Q-table only sees through the exterior state, e.g. the obstacle's phase or
-the robot's pose):
+that share one ``data`` record (a ``typing.NamedTuple`` of arrays and numbers, read by
+name) and a float ``env`` vector (the continuous part of the world the Q-table only sees
+through the exterior state, e.g. the obstacle's phase or the robot's pose):
 
 * ``reset(data, env, rng) -> exterior``: put ``env`` at a trial's start, return its
   exterior state;
@@ -26,11 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from qdsega.layered import LowerAgentReason, Outcome
+from qdsega.layered import CONTINUE, MISSING, STEP_LIMIT, LowerAgentReason, Outcome
 
-_CONTINUE = int(Outcome.CONTINUE)
-_STEP_LIMIT = int(Outcome.STEP_LIMIT)
-_MISSING = int(Outcome.MISSING)
 N_OUTCOMES = int(Outcome.STEP_LIMIT) + 1  # MISSING is never counted
 N_REASONS = len(LowerAgentReason)
 
@@ -82,19 +79,19 @@ def _run_trials(
         if cursor[1] == 0 and cursor[4] < 0:  # a new trial
             cursor[3] = reset(data, env, rng)
             cursor[2] = initial
-        outcome = _STEP_LIMIT
+        outcome = STEP_LIMIT
         while cursor[1] < max_steps:
             s = cursor[2]
             e = cursor[3]
             a = cursor[4] if cursor[4] >= 0 else boltzmann_choice(q[s, e], temperature, rng)
             s2 = next_state[a]
             reward, code, e2, reason = step(data, s, a, s2, env, rng)
-            if code == _MISSING:
+            if code == MISSING:
                 cursor[4] = a
                 return True
             cursor[4] = -1
             reason_counts[reason] += 1
-            terminal = code != _CONTINUE
+            terminal = code != CONTINUE
             q_update(q, s, e, a, reward, s2, e2, terminal, alpha, gamma)
             visits[s, e] += 1
             uses[a] += 1
@@ -188,18 +185,18 @@ def _greedy(step, observe, data, q, next_state, initial, max_steps, env, rng, ac
     for k in range(max_steps):
         a = np.argmax(q[s, e])
         reward, code, e2, _ = step(data, s, a, next_state[a], env, rng)
-        if code == _MISSING:
+        if code == MISSING:
             actions[k] = a  # where it stopped: (s, a) is the transition to provide
             return k, code, s
         actions[k] = a
         rewards[k] = reward
         envs[k + 1] = env
         exts[k + 1] = e2
-        if code != _CONTINUE:
+        if code != CONTINUE:
             return k + 1, code, s
         s = next_state[a]
         e = e2
-    return max_steps, _STEP_LIMIT, s
+    return max_steps, STEP_LIMIT, s
 
 
 @dataclass
@@ -216,12 +213,14 @@ class Episode:
 def greedy_episode(
     kernels: tuple, data: tuple, q: np.ndarray, next_state: np.ndarray, *, initial: int,
     max_steps: int, env0: np.ndarray, rng: np.random.Generator,
-    provide: Callable[[tuple, int, int], tuple] | None = None,
-) -> Episode:
+    provide: Callable[[tuple, int, int], tuple] | None = None, return_data: bool = False,
+) -> Episode | tuple[Episode, tuple]:
     """Follow argmax Q (ties: the lowest action index) for at most ``max_steps`` steps.
 
     A missing transition is provided (see ``run_trials``) and the episode is run again from
-    its start; it is deterministic, so nothing changes but the time it takes.
+    its start; it is deterministic, so nothing changes but the time it takes. With
+    ``return_data`` the kernels' data the episode ended with (every transition it needed
+    provided) comes back too: ``(episode, data)``.
     """
     step, _, observe = kernels
     while True:
@@ -232,8 +231,10 @@ def greedy_episode(
         envs = np.zeros((max_steps + 1, env.size))
         n, code, stopped_at = _greedy(step, observe, data, q, next_state, initial, max_steps,
                                       env, rng, actions, exts, rewards, envs)
-        if code != _MISSING:
-            return Episode(actions[:n], rewards[:n], exts[: n + 1], envs[: n + 1], Outcome(code))
+        if code != MISSING:
+            episode = Episode(actions[:n], rewards[:n], exts[: n + 1], envs[: n + 1],
+                              Outcome(code))
+            return (episode, data) if return_data else episode
         if provide is None:
             raise RuntimeError("a step kernel asked for a transition and no provider was given")
         data = provide(data, int(stopped_at), int(actions[n]))

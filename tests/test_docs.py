@@ -43,3 +43,29 @@ def test_every_open_parameter_is_in_the_readme():
         assert f"`{key}`" in arm_part, f"{key} is missing from the README's arm table"
     for key in _open_keys(legged, "legged", legged.legged):
         assert f"`{key}`" in legged_part, f"{key} is missing from the README's legged table"
+
+
+def _layout() -> str:
+    section = README.split("## Layout", 1)[1]
+    return re.search(r"```[a-z]*\n(.*?)```", section, re.S).group(1)
+
+
+def test_layout_block_names_every_module_and_test_folder_of_the_tree():
+    words = set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", _layout()))
+    for path in sorted((ROOT / "qdsega").rglob("*.py")):
+        if path.name != "__init__.py":
+            assert path.stem in words, f"README's layout does not name {path.relative_to(ROOT)}"
+    for path in sorted((ROOT / "experiments").glob("*.py")):
+        if path.name != "__init__.py":
+            assert path.stem in words, f"README's layout does not name {path.name}"
+    tests = _layout().split("tests/", 1)[1].split("\n", 2)[:2]
+    for folder in ("core", "sim", "tasks/arm", "tasks/legged", "models", "experiments"):
+        assert (ROOT / "tests" / folder).is_dir() and f"{folder}/" in " ".join(tests)
+
+
+def test_the_core_never_imports_mujoco():
+    core = ("config", "ga", "subset", "qlearning", "fitness", "layered", "upper_agent",
+            "runner", "io", "geometry", "plots", "cli")
+    for name in core:
+        text = (ROOT / "qdsega" / f"{name}.py").read_text()
+        assert not re.search(r"^\s*(import|from)\s+(mujoco|dm_control)\b", text, re.M), name

@@ -2,14 +2,16 @@
 
 A task is one robot in one environment on one backend (``minimal`` or ``physics``). The
 core sees genes, interior states, exterior states, rewards and outcome codes only.
-Environment changes (a moved goal, broken legs) are new task objects: tasks are
-immutable, so a run can be rebuilt exactly from its configuration on resume.
+Environment changes (a moved goal, broken legs) are new task objects: a task's
+configuration never changes, so a run can be rebuilt exactly from it on resume. A
+physics backend keeps caches of simulated transitions (in plain view, ``backend.cache``);
+they only grow, and what they hold never changes a result.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -66,6 +68,33 @@ class Task(ABC):
     def describe(self) -> dict[str, Any]:
         """JSON-ready description of the task (its configuration)."""
         return {}
+
+
+class BackendTask(Task):
+    """A task whose transitions come from a *backend*, a component: the minimal model or
+    the MuJoCo physics. The backend supplies the step kernel, the kernels' data of a closed
+    subset (``backend.data(subset, params)``), missing transitions (``backend.provide``)
+    and its description; the task supplies its exterior kernels and its ``params``."""
+
+    backend: Any
+    #: the task's numbers the kernels read (``data.params``)
+    params: NamedTuple
+
+    @abstractmethod
+    def exterior_kernels(self) -> tuple:
+        """The compiled ``(reset, observe)`` kernels of the task's exterior state."""
+
+    def kernels(self) -> tuple:
+        return (self.backend.step_kernel(), *self.exterior_kernels())
+
+    def data(self, subset: ClosedSubset) -> NamedTuple:
+        return self.backend.data(subset, self.params)
+
+    def provide(self, data: NamedTuple, s: int, a: int) -> NamedTuple:
+        return self.backend.provide(data, s, a)
+
+    def describe(self) -> dict[str, Any]:
+        return self.backend.describe()
 
 
 def episode_summary(episode: Episode) -> dict[str, Any]:

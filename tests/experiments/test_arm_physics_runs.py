@@ -5,8 +5,10 @@ import numpy as np
 
 from experiments import arm_environment_change as exp
 from qdsega.io import read_csv, read_json
-from qdsega.render import OffscreenRenderer, read_video, write_video
-from qdsega.tasks.arm.physics import MODEL_DIR
+from qdsega.sim.render import OffscreenRenderer, read_video, write_video
+from qdsega.sim.models import model_dir
+
+MODEL_DIR = model_dir("arm10")
 
 
 def test_a_frame_is_not_blank_and_a_video_reads_back(tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -41,6 +42,10 @@ class ArmConfig:
     lower_agent_penalty: float = choice(
         -50.0, "penalty when a lower agent cannot realise its desired angle (the paper "
         "gives none; the same as touching)")
+    settle_time_s: float = choice(
+        0.0, "time the arm rests at its target after the motors arrive, before the step ends "
+        "(the obstacle moves on): 0, the paper's stepping motors stop there; the calibrated "
+        "minimal model sets the servos' settling (experiments.compare_models)")
     joint_limit_deg: float = choice(
         40.0, "range of each joint [deg] a lower agent can realise; the gene range, so the "
         "ideal motors never fail")
@@ -56,6 +61,8 @@ class ArmConfig:
             raise ValueError("the arm needs >= 2 links of positive length")
         if self.joint_speed_deg_s <= 0 or self.obstacle_period_s <= 0:
             raise ValueError("joint speed and obstacle period must be > 0")
+        if not 0.0 <= self.settle_time_s <= 10.0:
+            raise ValueError(f"settle_time_s must be in [0, 10] s, got {self.settle_time_s}")
         if self.obstacle_direction not in (-1, 1):
             raise ValueError(f"obstacle_direction must be +1 or -1, got {self.obstacle_direction}")
         if self.orbit_radius <= 0 or self.obstacle_radius <= 0 or self.goal_radius <= 0:
@@ -76,6 +83,35 @@ class ArmConfig:
     def obstacle_speed(self) -> float:
         """Signed angular speed of the obstacle on its orbit [rad/s]."""
         return self.obstacle_direction * 2.0 * math.pi / self.obstacle_period_s
+
+
+@dataclass(frozen=True)
+class ArmPhysicsConfig:
+    """The lower agents' rule and the transition cache."""
+
+    tolerance_deg: float = choice(0.5, "a joint has arrived within 0.5 deg of its target "
+                                  "(the servos overshoot a ramp by <= 0.3 deg, README)")
+    velocity_tolerance: float = choice(0.05, "... and turns slower than 0.05 rad/s (at rest)")
+    settle_timeout_s: float = choice(
+        0.5, "time after the longest ramp for every joint to arrive (measured settling "
+        "<= 0.15 s), else the lower agents return the penalty")
+    first_settle_s: float = choice(
+        0.25, "the first stage of a batch runs this long past its longest ramp: the measured "
+        "settling (<= 0.17 s) fits, so the second stage (to the timeout) is rarely needed")
+    saturation_fraction: float = choice(0.99, "a servo at >= 99 % of its force range counts "
+                                        "as saturated when it fails")
+    record_every: int = choice(5, "physics steps (2 ms) between stored trajectory samples: "
+                               "10 ms; the contact test interpolates between them")
+    nthread: int = choice(2, "threads of mujoco.rollout: the machine's 2 cores")
+    prefetch: int = choice(
+        1, "moves simulated when a trial meets a missing one: it and the state's next missing "
+        "moves of the commonest actions (measured: 8 simulated 6x more moves, mostly unused)")
+
+    def __post_init__(self) -> None:
+        if self.tolerance_deg <= 0 or self.velocity_tolerance <= 0 or self.settle_timeout_s <= 0:
+            raise ValueError("tolerances and the timeout must be > 0")
+        if self.record_every < 1 or self.nthread < 1 or self.prefetch < 1:
+            raise ValueError("record_every, nthread and prefetch must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -115,10 +151,9 @@ SELECTIVE = ArmPreset(
     summary="stronger selection where the literal reading is nearly flat (only visited "
             "states enter (4), frequency of use weighs more, the Q-table is kept) and the goal "
             "counts when the tip passes through it",
-    qdsega=QDSEGAConfig(trials_per_generation=1000, max_steps_per_trial=20, p=1.0 / 3.0,
-                        k_f=50.0, keep_q=True, fitness_states="visited"),
-    ga=GAConfig(crossover="one_point", crossover_prob=0.5, mutation_prob=0.004),
-    arm=ArmConfig(goal_test="motion"),
+    qdsega=dataclasses.replace(PAPER.qdsega, k_f=50.0, keep_q=True, fitness_states="visited"),
+    ga=PAPER.ga,
+    arm=dataclasses.replace(PAPER.arm, goal_test="motion"),
     reasons={
         **_PAPER_REASONS,
         "arm.goal_test": "'the top of the manipulator reaches the goal region' read as: at any "

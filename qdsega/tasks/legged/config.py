@@ -10,6 +10,7 @@ Leg states (the genes' symbols 0-3 are states 1-4):
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from qdsega.config import GAConfig, QDSEGAConfig, choice
@@ -90,6 +91,53 @@ class LeggedConfig:
 
 
 @dataclass(frozen=True)
+class LeggedPhysicsConfig:
+    """The lower agents' rule, the tumble rule and the transition cache."""
+
+    lift_deg: float = choice(20.0, "lift of an up leg: its foot 3.9 cm clear of the floor "
+                             "(README); a rolling body lands on it only past ~13 deg")
+    lift_time_s: float = choice(0.10, "ramp time of the lift phase")
+    swing_time_s: float = choice(0.20, "ramp time of the swing phase: a 35 deg turn, a 6 cm "
+                                 "stroke, at ~0.3 m/s")
+    lower_time_s: float = choice(0.10, "ramp time of the lower phase")
+    tolerance_deg: float = choice(2.0, "a joint has arrived within 2 deg of its target (a lift "
+                                  "servo sags ~1 deg under a 10 N foot, README)")
+    velocity_tolerance: float = choice(0.2, "... and turns slower than 0.2 rad/s")
+    body_speed_tolerance: float = choice(0.02, "... and the torso moves slower than 2 cm/s: "
+                                         "the robot stands (quasi-static; 1 cm/s cost 40 % "
+                                         "more settling for the same gaits)")
+    settle_timeout_s: float = choice(0.5, "time after the ramps for every joint to arrive, "
+                                     "else the lower agents return the penalty")
+    first_settle_s: float = choice(0.10, "the first stage of a batch runs this long past its "
+                                   "ramps (measured arrival <= 0.104 s after them); a late "
+                                   "step continues to the timeout")
+    rest_settle_s: float = choice(0.3, "a stance settles this long from a 1 mm drop before "
+                                  "its steps are simulated")
+    saturation_fraction: float = choice(0.99, "a servo at >= 99 % of its force range counts "
+                                        "as saturated when a step fails")
+    load_threshold_n: float = choice(0.5, "a foot is in the support polygon while its floor "
+                                     "contacts carry >= 0.5 N (1.5 % of the 32.6 N weight)")
+    support_margin: float = choice(0.0, "the COM may come as close as this to the polygon's "
+                                   "edge [m]")
+    tumble_persist_s: float = choice(
+        0.05, "the COM outside the polygon this long (12 steps of 4 ms), net of the steps "
+        "back inside since, is a tumble: a real fall lasts, a flickering light foot does not")
+    max_tilt_deg: float = choice(10.0, "a torso tilted past 10 deg has fallen (a lifted foot "
+                                 "would touch the floor at ~13 deg)")
+    broken_fold_deg: float = choice(60.0, "a broken leg is folded up this far: out of the way")
+    lower_agent_penalty: float = choice(-100.0, "a step the lower agents cannot finish ends "
+                                        "the trial like a tumble")
+    nthread: int = choice(2, "threads of mujoco.rollout: the machine's 2 cores")
+
+    def __post_init__(self) -> None:
+        if min(self.lift_time_s, self.swing_time_s, self.lower_time_s) <= 0:
+            raise ValueError("phase times must be > 0")
+        if min(self.tolerance_deg, self.settle_timeout_s, self.rest_settle_s,
+               self.first_settle_s) <= 0 or self.nthread < 1:
+            raise ValueError("tolerances, settling times, the timeout and nthread must be > 0")
+
+
+@dataclass(frozen=True)
 class LeggedPreset:
     """A named set of the choices the paper leaves open, for the leg-failure experiment."""
 
@@ -127,11 +175,9 @@ SELECTIVE = LeggedPreset(
     summary="copies split their phenotype's fitness, fitness from visited states only, "
             "frequency of use weighs more, the Q-table is kept and new actions start "
             "optimistic",
-    qdsega=QDSEGAConfig(trials_per_generation=10_000, max_steps_per_trial=30, p=0.5,
-                        temperature=1.0, k_f=100.0, keep_q=True, fitness_states="visited",
-                        new_action_q="state_max"),
-    ga=GAConfig(crossover="uniform", crossover_prob=0.2, mutation_prob=0.001,
-                duplicate_fitness="split"),
+    qdsega=dataclasses.replace(_PAPER_QDSEGA, k_f=100.0, keep_q=True, fitness_states="visited",
+                               new_action_q="state_max"),
+    ga=dataclasses.replace(_PAPER_GA, duplicate_fitness="split"),
     legged=LeggedConfig(),
     reasons={
         **_PAPER_REASONS,

@@ -25,7 +25,8 @@ import itertools
 import numpy as np
 
 from qdsega.tasks.legged.config import N_LEGS
-from qdsega.tasks.legged.minimal import LeggedMinimalTask, body_step, side_forces, support_stable
+from qdsega.tasks.legged.minimal import body_step, side_forces, support_stable
+from qdsega.tasks.legged.task import LeggedTask
 
 CYCLE = (2, 4, 1)  # desired state at cycle positions 0 (drive), 1 (lift), 2 (swing forward, lower)
 HOLD = (3, 1)  # a holding leg lifts and lowers in place
@@ -44,7 +45,7 @@ def _leg_targets(cycle_groups: dict[int, int], holders: dict[int, int], broken: 
     return out
 
 
-def simulate(task: LeggedMinimalTask, targets: np.ndarray) -> dict:
+def simulate(task: LeggedTask, targets: np.ndarray) -> dict:
     """Run desired leg states through the minimal model from the initial pose.
 
     Returns x, y, theta after each step, whether it tumbled (and where), and the per-step
@@ -68,16 +69,19 @@ def simulate(task: LeggedMinimalTask, targets: np.ndarray) -> dict:
     return {"poses": np.array(poses), "tumbled_at": None, "moments": np.array(moments)}
 
 
-def balanced_gaits(task: LeggedMinimalTask, n_steps: int = 30) -> list[tuple[float, np.ndarray]]:
+def balanced_gaits(task: LeggedTask, n_steps: int | None = None
+                   ) -> list[tuple[float, np.ndarray]]:
     """Every tumble-free balanced gait of the family above: (x after n_steps, targets).
 
-    Targets are ``(n_steps, 12)`` states 1-4, in the order the family is searched.
+    Targets are ``(n_steps, 12)`` states 1-4 (default: the task's evaluation length), in
+    the order the family is searched.
 
     Raises:
         ValueError: a side has no working leg.
     """
     working = [[leg for leg in range(N_LEGS) if task.side[leg] == s and not task.broken[leg]]
                for s in (0, 1)]  # front to back
+    n_steps = task.evaluation_steps if n_steps is None else n_steps
     m = min(len(working[0]), len(working[1]))
     if m == 0:
         raise ValueError("a side has no working leg: the robot cannot stand")
@@ -102,7 +106,7 @@ def balanced_gaits(task: LeggedMinimalTask, n_steps: int = 30) -> list[tuple[flo
     return out
 
 
-def scripted_gait(task: LeggedMinimalTask, n_steps: int = 30) -> np.ndarray:
+def scripted_gait(task: LeggedTask, n_steps: int | None = None) -> np.ndarray:
     """The best tumble-free balanced gait of the family above, ``(n_steps, 12)`` states 1-4.
 
     Raises:

@@ -7,23 +7,19 @@ import numpy as np
 import pytest
 
 from qdsega.layered import LowerAgentReason, Outcome
-from qdsega.tasks.arm.config import ArmConfig
-from qdsega.tasks.arm.kinematic import (
-    ArmKinematicTask,
-    joint_positions,
-    move,
-    obstacle_clearance,
-    pose_at,
-    self_clearance,
-)
+from qdsega.tasks.arm.config import PRESETS, ArmConfig
+from qdsega.tasks.arm.contact import joint_positions, obstacle_clearance, pose_at, self_clearance
+from qdsega.tasks.arm.kinematic import move
+from qdsega.tasks.arm.task import ArmTask, arm_params
 
 CFG = ArmConfig()
-TASK = ArmKinematicTask(CFG)
-PRM = TASK._params
+STEPS = PRESETS["paper"].qdsega.max_steps_per_trial
+TASK = ArmTask.minimal(CFG, evaluation_steps=STEPS)
+PRM = TASK.params
 
 
 def params(**changes):
-    return ArmKinematicTask(dataclasses.replace(CFG, **changes))._params
+    return arm_params(dataclasses.replace(CFG, **changes))
 
 
 def test_straight_and_right_angle_poses():
@@ -75,15 +71,17 @@ def test_self_crossing_shape_is_lethal():
 
 def _brute_touch(q0, q1, phase0, prm, samples):
     """Dense time sampling of the same motion (the reference the fast test must match)."""
-    omega = prm[7]
+    omega = prm.joint_speed
     duration = np.abs(q1 - q0).max() / omega
     angles = np.empty(10)
     best = np.inf
     for t in np.linspace(0.0, duration, samples):
-        pose_at(q0, q1, omega, t, angles)
-        ph = phase0 + prm[6] * t
-        ox, oy = prm[3] + prm[5] * math.cos(ph), prm[4] + prm[5] * math.sin(ph)
-        best = min(best, obstacle_clearance(angles, 0.15, prm[1], prm[2], ox, oy))
+        pose_at(q0, q1, np.full(10, omega), t, angles)
+        ph = phase0 + prm.obstacle_speed * t
+        ox = prm.orbit_x + prm.orbit_radius * math.cos(ph)
+        oy = prm.orbit_y + prm.orbit_radius * math.sin(ph)
+        best = min(best, obstacle_clearance(angles, 0.15, prm.link_radius, prm.obstacle_radius,
+                                            ox, oy))
     return best
 
 
@@ -165,24 +163,26 @@ def test_lower_agent_penalty_path():
 ])
 def test_impossible_environments_are_refused(changes, message):
     with pytest.raises(ValueError, match=message):
-        ArmKinematicTask(dataclasses.replace(CFG, **changes))
+        ArmTask.minimal(dataclasses.replace(CFG, **changes), evaluation_steps=STEPS)
 
 
 def test_exterior_sectors():
-    from qdsega.tasks.arm.kinematic import _observe
+    from qdsega.subset import build_closed_subset
+    from qdsega.tasks.arm.task import observe_sector
 
-    data = (np.zeros((1, 10)), PRM)
-    assert _observe(data, np.array([0.01])) == 0
-    assert _observe(data, np.array([2 * math.pi - 0.01])) == 19
-    assert _observe(data, np.array([-0.01])) == 19  # phases wrap
-    assert _observe(data, np.array([math.pi + 0.01])) == 10
+    data = TASK.data(build_closed_subset(TASK.initial_state[None], TASK.initial_state,
+                                         TASK.reach))
+    assert observe_sector(data, np.array([0.01])) == 0
+    assert observe_sector(data, np.array([2 * math.pi - 0.01])) == 19
+    assert observe_sector(data, np.array([-0.01])) == 19  # phases wrap
+    assert observe_sector(data, np.array([math.pi + 0.01])) == 10
 
 
 def test_lower_agent_penalties_reach_the_upper_agent_with_their_reason():
     from qdsega.qlearning import run_trials
     from qdsega.subset import build_closed_subset
 
-    task = ArmKinematicTask(dataclasses.replace(CFG, joint_limit_deg=30.0))
+    task = ArmTask.minimal(dataclasses.replace(CFG, joint_limit_deg=30.0), evaluation_steps=STEPS)
     rng = np.random.default_rng(0)
     population = rng.integers(0, 9, size=(40, 10))
     population[:, 0] = 8  # every action asks joint 1 for 40 deg: beyond the 30-deg range

@@ -8,52 +8,33 @@ import numpy as np
 import pytest
 
 from qdsega.layered import LowerAgentReason, Outcome
-from qdsega.tasks.arm.config import ArmConfig
-from qdsega.tasks.arm.kinematic import joint_positions, obstacle_clearance
+from qdsega.sim.models import compile_mjcf, model_dir
+from qdsega.tasks.arm.config import PRESETS, ArmConfig, ArmPhysicsConfig
+from qdsega.tasks.arm.contact import joint_positions, obstacle_clearance
 from qdsega.tasks.arm.physics import (
-    MODEL_DIR,
-    ArmPhysicsConfig,
-    ArmPhysicsTask,
+    ArmMoves,
     TransitionSimulator,
-    compile_scene,
     follow,
     ramp,
     read_environment,
     scene,
 )
+from qdsega.tasks.arm.task import ArmTask
 
 CFG = ArmConfig()
+MODEL_DIR = model_dir("arm10")
+STEPS = PRESETS["paper"].qdsega.max_steps_per_trial
 
 
 @pytest.fixture(scope="module")
 def task():
-    return ArmPhysicsTask(CFG)
+    return ArmTask.physics(CFG, evaluation_steps=STEPS)
 
 
-def test_both_files_compile_and_everything_is_named():
-    robot = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "arm10.xml"))
-    world = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
-    assert robot.njnt == 10 and robot.nu == 10
-    for m in (robot, world):
-        for kind, count in (("joint", m.njnt), ("actuator", m.nu), ("geom", m.ngeom),
-                            ("site", m.nsite), ("body", m.nbody)):
-            names = [getattr(m, kind)(i).name for i in range(count)]
-            assert all(names[1 if kind == "body" else 0:]), f"an unnamed {kind}"
-    assert world.body("obstacle").mocapid[0] >= 0
-    assert world.site("goal") is not None and world.camera("top") is not None
-
-
-def test_two_seconds_of_deterministic_control_raise_no_warning():
-    m = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
-    runs = []
-    for _ in range(2):
-        d = mujoco.MjData(m)
-        for _ in range(int(2.0 / m.opt.timestep)):
-            d.ctrl[:] = 0.6 * np.sin(2 * np.pi * 0.5 * d.time + np.arange(10))
-            mujoco.mj_step(m, d)
-        assert d.warning.number.sum() == 0
-        runs.append(d.qpos.copy())
-    np.testing.assert_array_equal(runs[0], runs[1])
+def one_move(tr) -> ArmMoves:
+    """A simulated move as the kernels' table of one move."""
+    return ArmMoves(np.array([0]), np.array([tr.times.size]), np.array([int(tr.reason)]),
+                    np.array([tr.duration]), tr.times, tr.angles.astype(np.float32))
 
 
 def test_physics_tip_equals_the_minimal_kinematics():
@@ -71,28 +52,28 @@ def test_physics_tip_equals_the_minimal_kinematics():
 def test_a_ramp_reaches_its_target_within_the_timeout(task):
     q0 = np.zeros(10)
     q1 = np.full(10, math.radians(40))
-    tr = task.simulator.simulate(q0[None], q1[None])[0]
+    tr = task.backend.simulator.simulate(q0[None], q1[None])[0]
     ramp_time = math.radians(40) / CFG.joint_speed
     assert tr.reason == LowerAgentReason.REACHED
-    assert ramp_time <= tr.duration <= ramp_time + task.physics.settle_timeout_s
+    assert ramp_time <= tr.duration <= ramp_time + task.backend.config.settle_timeout_s
     np.testing.assert_allclose(tr.angles[-1], q1, atol=math.radians(0.5))
     # the servos follow the ramp without overshooting the tolerance
-    assert np.all(tr.angles <= q1 + math.radians(task.physics.tolerance_deg))
+    assert np.all(tr.angles <= q1 + math.radians(task.backend.config.tolerance_deg))
 
 
 def test_moves_do_not_depend_on_their_batch(task):
     rng = np.random.default_rng(3)
     q0 = task.angles(rng.integers(0, 9, (6, 10)))
     q1 = task.angles(rng.integers(0, 9, (6, 10)))
-    together = task.simulator.simulate(q0, q1)
+    together = task.backend.simulator.simulate(q0, q1)
     for i in (0, 5):
-        alone = task.simulator.simulate(q0[i:i + 1], q1[i:i + 1])[0]
+        alone = task.backend.simulator.simulate(q0[i:i + 1], q1[i:i + 1])[0]
         np.testing.assert_array_equal(alone.angles, together[i].angles)
         assert alone.duration == together[i].duration
 
 
 def test_contact_test_agrees_with_mujoco_collision():
-    m = compile_scene(scene(CFG))
+    m = compile_mjcf(scene(CFG))
     d = mujoco.MjData(m)
     mocap = m.body("obstacle").mocapid[0]
     rng = np.random.default_rng(1)
@@ -115,24 +96,23 @@ def test_contact_test_agrees_with_mujoco_collision():
 
 def test_the_obstacle_on_a_link_gives_the_contact_and_the_penalty(task):
     # MuJoCo sees the contact ...
-    m, d = task.model, mujoco.MjData(task.model)
+    m, d = task.backend.model, mujoco.MjData(task.backend.model)
     d.mocap_pos[m.body("obstacle").mocapid[0]] = [0.45, 0.05, 0.05]  # over link 3
     mujoco.mj_forward(m, d)
     assert d.ncon > 0
     # ... and the backend's step returns the penalty for an obstacle there
-    prm = task._params.copy()
-    prm[3], prm[4], prm[5] = 0.45, 0.35, 0.30  # an orbit whose bottom lies on link 3
+    # an orbit whose bottom lies on link 3
+    prm = task.params._replace(orbit_x=0.45, orbit_y=0.35, orbit_radius=0.30)
     q = np.zeros(10)
-    tr = task.simulator.simulate(q[None], q[None])[0]
-    start, length = np.array([0]), np.array([tr.times.size])
-    code, _ = follow(0, start, length, tr.times, tr.angles.astype(np.float32), -np.pi / 2, prm)
+    tr = task.backend.simulator.simulate(q[None], q[None])[0]
+    code, _ = follow(0, one_move(tr), -np.pi / 2, prm)
     assert code == 1
 
 
 def test_a_joint_pushed_against_a_wall_fails_with_the_lower_agents_penalty():
     # the obstacle sphere held still at (0.8, 0.5) as a fixed wall, colliding in the moves:
     # joint 1 turning the straight arm to +40 deg meets it at about 30 deg
-    sim = TransitionSimulator(compile_scene(scene(CFG)), CFG, ArmPhysicsConfig())
+    sim = TransitionSimulator(compile_mjcf(scene(CFG)), CFG, ArmPhysicsConfig())
     wall = sim.model.geom("obstacle").id
     sim.model.geom_contype[wall], sim.model.geom_conaffinity[wall] = 2, 1
     q1 = np.zeros(10)
@@ -147,7 +127,7 @@ def test_a_joint_pushed_against_a_wall_fails_with_the_lower_agents_penalty():
 def test_environment_changes_go_through_pymjcf():
     arm = dataclasses.replace(CFG, goal_center=(0.1, 0.9), orbit_center=(0.4, 0.6),
                               orbit_radius=0.25)
-    env = read_environment(compile_scene(scene(arm)))
+    env = read_environment(compile_mjcf(scene(arm)))
     assert env["goal_center"] == pytest.approx((0.1, 0.9))
     assert env["orbit_center"] == pytest.approx((0.4, 0.6)) and env["orbit_radius"] == 0.25
 
@@ -161,7 +141,7 @@ def test_cached_moves_chain_like_one_continuous_simulation(task):
     Accepted: tips within 3 mm at each move's end; the same touching verdict except where
     the continuous run's closest approach is within 3 mm of touching.
     """
-    m = task.model
+    m = task.backend.model
     d = mujoco.MjData(m)
     mocap = m.body("obstacle").mocapid[0]
     omega, w_obs = CFG.joint_speed, CFG.obstacle_speed
@@ -176,10 +156,8 @@ def test_cached_moves_chain_like_one_continuous_simulation(task):
         for g0, g1 in zip(path[:-1], path[1:], strict=True):
             q0, q1 = task.angles(g0), task.angles(g1)
             # cached
-            tr = task.simulator.simulate(q0[None], q1[None])[0]
-            start, length = np.array([0]), np.array([tr.times.size])
-            code, _ = follow(0, start, length, tr.times, tr.angles.astype(np.float32),
-                             phase, task._params)
+            tr = task.backend.simulator.simulate(q0[None], q1[None])[0]
+            code, _ = follow(0, one_move(tr), phase, task.params)
             # continuous, for as long as the cached move took
             touched, closest = False, np.inf
             t0 = d.time
@@ -219,4 +197,4 @@ def test_backend_learns_through_the_same_interface(task):
     gen = learn_generation(task, pop, QDSEGAConfig(trials_per_generation=30), rng)
     assert gen.stats.n_trials == 30
     assert gen.stats.outcome_counts[Outcome.LOWER_AGENT_PENALTY] == 0  # free space: all reach
-    assert len(task.cache.index) > 0
+    assert len(task.backend.cache) > 0

@@ -9,18 +9,28 @@ from scipy.spatial import Delaunay
 
 from qdsega.geometry import inside_convex_hull
 from qdsega.layered import Outcome
-from qdsega.tasks.legged.config import LeggedConfig, parse_legs
+from qdsega.subset import build_closed_subset
+from qdsega.tasks.legged.config import PRESETS, LeggedConfig, parse_legs
 from qdsega.tasks.legged.gait import scripted_gait, simulate
-from qdsega.tasks.legged.minimal import (
-    LeggedMinimalTask,
-    _observe,
-    _step,
-    body_step,
-    side_forces,
-    support_stable,
-)
+from qdsega.tasks.legged.minimal import _step, body_step, side_forces, support_stable
+from qdsega.tasks.legged.task import LeggedTask, observe_bearing
 
 CFG = LeggedConfig()
+STEPS = PRESETS["paper"].qdsega.max_steps_per_trial
+
+
+def LeggedMinimalTask(config, broken_legs=()):  # noqa: N802 - reads as the task it builds
+    return LeggedTask.minimal(config, broken_legs, evaluation_steps=STEPS)
+
+
+def kernel_data(task, states):
+    """The minimal kernel's data for a closed subset whose states are ``states`` (1-4):
+    row 0 the first, every action leading to a later one."""
+    genes = np.asarray(states) - 1
+    subset = build_closed_subset(genes[1:], genes[0], task.reach)
+    return task.data(subset)
+
+
 INTACT = LeggedMinimalTask(CFG)
 SIDE = INTACT.side
 NONE_BROKEN = np.zeros(12, dtype=bool)
@@ -84,8 +94,7 @@ def test_broken_legs_contribute_nothing():
 def test_reward_17_by_hand():
     task = LeggedMinimalTask(CFG)
     states = np.array([legs(1, 1), legs(2, 2)])
-    stable = support_stable(states, task.broken, CFG)
-    data = (states, stable, task.side, task.broken, task._params)
+    data = kernel_data(task, states)
     env = np.array([0.0, 0.0, 0.0])
     reward, code, ext, _ = _step(data, 0, 0, 1, env, np.random.default_rng(0))
     # all 12 legs drive: F = 12, M = 0, du = 0.18; d falls by 0.18: r = 100 * 0.18
@@ -103,7 +112,7 @@ def test_tumble_ends_the_trial_with_the_penalty():
     task = LeggedMinimalTask(CFG)
     stable = support_stable(states, task.broken, CFG)
     assert list(stable) == [True, False]
-    data = (states, stable, task.side, task.broken, task._params)
+    data = kernel_data(task, states)
     reward, code, _, _ = _step(data, 0, 0, 1, np.zeros(3), np.random.default_rng(0))
     assert code == Outcome.PENALTY and reward == -100.0
 
@@ -144,8 +153,8 @@ def test_inside_hull_agrees_with_scipy():
 ])
 def test_heading_states(theta_deg, expected):
     # the light is far ahead on +x: its bearing is minus the heading
-    data = (None, None, None, None, INTACT._params)
-    assert _observe(data, np.array([0.0, 0.0, math.radians(theta_deg)])) == expected
+    data = kernel_data(INTACT, np.ones((2, 12), dtype=np.int64))
+    assert observe_bearing(data, np.array([0.0, 0.0, math.radians(theta_deg)])) == expected
 
 
 @pytest.mark.parametrize("broken", [(), (1, 3), (2,), (1, 2), (5, 6, 9)])

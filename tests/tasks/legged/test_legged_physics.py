@@ -12,30 +12,34 @@ import numpy as np
 import pytest
 
 from qdsega.layered import LowerAgentReason
-from qdsega.tasks.legged.config import N_LEGS, LeggedConfig
-from qdsega.tasks.legged.physics import (
-    BROKEN_RGBA,
-    MODEL_DIR,
-    LeggedPhysicsConfig,
-    LeggedPhysicsTask,
-    StepCache,
-    body_delta,
-    continuous_run,
+from qdsega.sim.cache import transition_key
+from qdsega.sim.models import model_dir
+from qdsega.sim.rollout import STATE_SPEC
+from qdsega.tasks.legged.config import N_LEGS, PRESETS, LeggedConfig, LeggedPhysicsConfig
+from qdsega.tasks.legged.physics import LeggedPhysics
+from qdsega.tasks.legged.reference import continuous_run, initial_stance, reached
+from qdsega.tasks.legged.simulator import BROKEN_RGBA, body_delta, torso_pose
+from qdsega.tasks.legged.support import (
+    COM_OUTSIDE,
+    NO_TUMBLE,
+    TILT,
+    TORSO_CONTACT,
     support_check,
-    torso_pose,
 )
 
+MODEL_DIR = model_dir("legged12")
+STEPS = PRESETS["paper"].qdsega.max_steps_per_trial
 CONFIG = LeggedConfig()
 
 
 @pytest.fixture(scope="module")
-def intact() -> LeggedPhysicsTask:
-    return LeggedPhysicsTask(CONFIG)
+def intact() -> LeggedPhysics:
+    return LeggedPhysics(CONFIG, evaluation_steps=STEPS)
 
 
 @pytest.fixture(scope="module")
-def broken() -> LeggedPhysicsTask:
-    return LeggedPhysicsTask(CONFIG, (1, 3))
+def broken() -> LeggedPhysics:
+    return LeggedPhysics(CONFIG, (1, 3), evaluation_steps=STEPS)
 
 
 def stance(*up_legs: int) -> np.ndarray:
@@ -46,58 +50,11 @@ def stance(*up_legs: int) -> np.ndarray:
 
 
 # -- the model ------------------------------------------------------------------------
-def test_model_files_compile_and_everything_is_named() -> None:
-    robot = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "legged12.xml"))
-    scene = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
-    for m in (robot, scene):
-        assert m.nu == 2 * N_LEGS and m.njnt == 2 * N_LEGS + 1
-        for leg in range(1, N_LEGS + 1):
-            for kind in ("swing", "lift"):
-                assert m.joint(f"{kind}{leg}").type == mujoco.mjtJoint.mjJNT_HINGE
-                assert m.actuator(f"{kind}{leg}").trnid[0] == m.joint(f"{kind}{leg}").id
-            m.geom(f"foot{leg}"), m.site(f"foot{leg}"), m.sensor(f"foot{leg}_force")
-        assert m.joint("root").type == mujoco.mjtJoint.mjJNT_FREE
-        for kind, count in ((mujoco.mjtObj.mjOBJ_BODY, m.nbody), (mujoco.mjtObj.mjOBJ_JOINT,
-                            m.njnt), (mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu),
-                            (mujoco.mjtObj.mjOBJ_SENSOR, m.nsensor),
-                            (mujoco.mjtObj.mjOBJ_GEOM, m.ngeom), (mujoco.mjtObj.mjOBJ_SITE,
-                                                                  m.nsite)):
-            names = [mujoco.mj_id2name(m, kind, i) for i in range(1 if kind ==
-                     mujoco.mjtObj.mjOBJ_BODY else 0, count)]
-            assert all(names), f"an unnamed {kind}"
-    scene.camera("track"), scene.site("light")
-    assert scene.site("light").pos[0] == pytest.approx(CONFIG.light_distance)
-
-
-def test_odd_legs_left_even_right_front_to_back() -> None:
-    m = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
-    d = mujoco.MjData(m)
-    mujoco.mj_forward(m, d)
-    feet = np.array([d.site(f"foot{leg}").xpos for leg in range(1, N_LEGS + 1)])
-    assert np.all(feet[0::2, 1] > 0.1) and np.all(feet[1::2, 1] < -0.1)
-    assert np.all(np.diff(feet[0::2, 0]) < 0) and np.all(np.diff(feet[1::2, 0]) < 0)
-
-
-def test_only_feet_and_torso_touch_the_floor() -> None:
-    m = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
-    floor = m.geom("floor").id
-    for g in range(m.ngeom):
-        if g == floor:
-            continue
-        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
-        touches_floor = bool(m.geom_contype[g] & m.geom_conaffinity[floor])
-        touches_other = any(m.geom_contype[g] & m.geom_conaffinity[h] or
-                            m.geom_contype[h] & m.geom_conaffinity[g]
-                            for h in range(m.ngeom) if h not in (g, floor))
-        assert touches_floor == (name.startswith("foot") or name == "torso"), name
-        assert not touches_other, name
-
-
-def test_robot_stands_two_seconds_without_warning(intact: LeggedPhysicsTask) -> None:
+def test_robot_stands_two_seconds_without_warning(intact: LeggedPhysics) -> None:
     """All legs in the initial state 1 (forward and down), servos holding it, for 2 s."""
     m, sim = intact.model, intact.simulator
     d = mujoco.MjData(m)
-    mujoco.mj_setState(m, d, sim.stance(stance()), sim.spec)  # dropped from 1 mm
+    mujoco.mj_setState(m, d, sim.stance(stance()), STATE_SPEC)  # dropped from 1 mm
     swing, lift = sim.targets(stance())
     d.ctrl[sim.ctrl_swing], d.ctrl[sim.ctrl_lift] = swing, lift
     heights = []
@@ -117,33 +74,13 @@ def test_robot_stands_two_seconds_without_warning(intact: LeggedPhysicsTask) -> 
     np.testing.assert_allclose(d.sensor("com").data, com, atol=1e-12)
 
 
-def test_touch_sensor_is_the_contact_normal_force_below_the_foot() -> None:
-    m = mujoco.MjModel.from_xml_path(str(MODEL_DIR / "scene.xml"))
-    d = mujoco.MjData(m)
-    for _ in range(100):
-        mujoco.mj_step(m, d)
-    force = np.zeros(6)
-    per_foot = {}
-    for i in range(d.ncon):
-        c = d.contact[i]
-        mujoco.mj_contactForce(m, d, i, force)
-        foot = c.geom2 if c.geom1 == m.geom("floor").id else c.geom1
-        per_foot[foot] = per_foot.get(foot, 0.0) + force[0]
-        # a sphere on the plane touches it right below its centre
-        np.testing.assert_allclose(c.pos[:2], d.geom_xpos[foot][:2], atol=1e-9)
-    for leg in range(1, N_LEGS + 1):
-        assert d.sensor(f"foot{leg}_force").data[0] == pytest.approx(
-            per_foot.get(m.geom(f"foot{leg}").id, 0.0), rel=1e-9, abs=1e-12)
-
-
 # -- lower agents -----------------------------------------------------------------------
-def test_each_leg_state_reaches_its_joint_targets(intact: LeggedPhysicsTask) -> None:
+def test_each_leg_state_reaches_its_joint_targets(intact: LeggedPhysics) -> None:
     """Every leg into every state, one leg at a time (the others stand): the step arrives and
     the foot is where the state says, relative to its hip."""
     sim, m = intact.simulator, intact.model
     start = stance()
-    intact.rest([start])
-    init = intact.cache.rest[StepCache.key(start)][0]
+    init = intact.rest_state(start)
     targets = []
     for leg in range(N_LEGS):
         for state in (1, 2, 3, 4):
@@ -159,7 +96,7 @@ def test_each_leg_state_reaches_its_joint_targets(intact: LeggedPhysicsTask) -> 
             res = results[k]
             k += 1
             assert res.reason == LowerAgentReason.REACHED and not res.tumbled, (leg, state)
-            mujoco.mj_setState(m, data, res.end_state, sim.spec)
+            mujoco.mj_setState(m, data, res.end_state, STATE_SPEC)
             mujoco.mj_forward(m, data)
             torso = data.body("torso")
             rot = torso.xmat.reshape(3, 3)
@@ -177,7 +114,7 @@ def test_each_leg_state_reaches_its_joint_targets(intact: LeggedPhysicsTask) -> 
                 assert data.site(f"foot{leg}").xpos[2] > 0.012 + 0.03, (leg, state)
 
 
-def test_step_sequence_lifts_before_swinging_and_lowers_after(intact: LeggedPhysicsTask
+def test_step_sequence_lifts_before_swinging_and_lowers_after(intact: LeggedPhysics
                                                                ) -> None:
     sim = intact.simulator
     cfg = sim.config
@@ -205,11 +142,10 @@ def test_step_sequence_lifts_before_swinging_and_lowers_after(intact: LeggedPhys
                                                            cfg.swing_time_s))
 
 
-def test_physics_failure_is_a_penalty_not_a_crash(intact: LeggedPhysicsTask) -> None:
+def test_physics_failure_is_a_penalty_not_a_crash(intact: LeggedPhysics) -> None:
     sim = intact.simulator
     start = stance()
-    intact.rest([start])
-    init = intact.cache.rest[StepCache.key(start)][0]
+    init = intact.rest_state(start)
     state = init.copy()
     state[5] = np.nan  # a non-finite torso orientation
     res = sim.simulate(state[None], start[None], stance(2)[None])[0]
@@ -217,14 +153,14 @@ def test_physics_failure_is_a_penalty_not_a_crash(intact: LeggedPhysicsTask) -> 
 
 
 def test_physics_warning_is_a_penalty_not_a_crash() -> None:
-    task = LeggedPhysicsTask(CONFIG)
+    task = LeggedPhysics(CONFIG, evaluation_steps=STEPS)
     task.model.opt.timestep = 1.0  # unstable: MuJoCo warns and resets the state
-    before = task.simulator.warnings
+    before = task.simulator.batch.failures
     start = stance()
     init = task.simulator.stance(start)
     res = task.simulator.simulate(init[None], start[None], stance(2)[None])[0]
     assert res.reason == LowerAgentReason.DIVERGED
-    assert task.simulator.warnings == before + 1
+    assert task.simulator.batch.failures == before + 1
 
 
 # -- the support polygon ----------------------------------------------------------------
@@ -250,45 +186,46 @@ def test_support_check_rules() -> None:
     def check(r, persist=10):
         return support_check(r, fa, pa, ca, ta, ua, 0.5, 0.0, persist, cos10)
 
-    assert check(rows) == -1  # inside a square of loaded feet: stands
+    assert check(rows) == (-1, NO_TUMBLE)  # inside a square of loaded feet: stands
     out = rows.copy()
     out[40:, ca] = 0.3  # the COM leaves the polygon at row 40 and stays out
-    assert check(out) == 49  # after the persistence time
+    assert check(out) == (49, COM_OUTSIDE)  # after the persistence time
     flicker = rows.copy()
     flicker[40:45, fa[:2]] = 0.1  # two feet unload briefly: a line, then the square again
-    assert check(flicker) == -1
+    assert check(flicker) == (-1, NO_TUMBLE)
     tapping = rows.copy()  # the COM outside, back inside one row in four (a foot tapping)
     tapping[40:, ca] = 0.3
     tapping[43::4, ca] = 0.0
     # leaky: 3 rows out, 1 in, +2 every 4 rows: 8 at row 55 (in), 10 at row 57; a count
     # that the inside rows restarted would never reach 10
-    assert check(tapping) == 57
+    assert check(tapping) == (57, COM_OUTSIDE)
     light = rows.copy()
     light[:, fa[:2]] = 0.4  # below the load threshold the feet do not count
-    assert check(light) == 9
+    assert check(light) == (9, COM_OUTSIDE)
     tilt = rows.copy()
     tilt[30, ua + 2] = math.cos(math.radians(12))
-    assert check(tilt) == 30
+    assert check(tilt) == (30, TILT)
     torso = rows.copy()
     torso[20, ta] = 1.0
-    assert check(torso) == 20
+    assert check(torso) == (20, TORSO_CONTACT)
 
 
-def test_stable_stance_holds_and_one_side_lifted_tumbles(intact: LeggedPhysicsTask) -> None:
+def test_stable_stance_holds_and_one_side_lifted_tumbles(intact: LeggedPhysics) -> None:
     left, right = range(1, N_LEGS + 1, 2), range(2, N_LEGS + 1, 2)
     poses = [stance(), stance(1, 2, 11, 12), stance(*left), stance(*right)]
     intact.rest(poses)
-    fell = [intact.cache.rest[StepCache.key(p)][1] for p in poses]
+    fell = [intact.stances[transition_key(p)][1] for p in poses]
     assert fell == [False, False, True, True]
     # and as a step from the initial stance: lifting one side tumbles, a tripod-like lift not
     idx = intact.steps([(stance(), p) for p in poses])
-    _, tumbled, reason = intact.cache.arrays()
+    steps = intact.table()
+    tumbled, reason = steps.tumbled, steps.reason
     assert list(tumbled[idx]) == [0, 0, 1, 1]
     assert all(reason[i] == int(LowerAgentReason.REACHED) for i in idx[:2])
 
 
 # -- broken legs ------------------------------------------------------------------------
-def test_broken_legs_carry_no_load_and_do_not_move(broken: LeggedPhysicsTask) -> None:
+def test_broken_legs_carry_no_load_and_do_not_move(broken: LeggedPhysics) -> None:
     m = broken.model
     assert m.nu == 2 * (N_LEGS - 2)
     for leg in (1, 3):
@@ -297,13 +234,13 @@ def test_broken_legs_carry_no_load_and_do_not_move(broken: LeggedPhysicsTask) ->
                 m.actuator(f"{kind}{leg}")
         assert m.geom(f"foot{leg}").contype == 0 and m.geom(f"foot{leg}").conaffinity == 0
         np.testing.assert_allclose(m.geom_rgba[m.geom(f"shank{leg}").id], BROKEN_RGBA)
-    gait = broken.reach(np.random.default_rng(3).integers(0, 4, (6, N_LEGS))) + 1
+    gait = reached(broken, np.random.default_rng(3).integers(1, 5, (6, N_LEGS)))
     gait[:, [4, 6, 8, 10]] = 1  # the other left legs stand: the robot stays up longer
     run = continuous_run(broken, gait, keep_states=True)
     data = mujoco.MjData(m)
     rel = []
     for row in run["states"][::5]:
-        mujoco.mj_setState(m, data, row, broken.simulator.spec)
+        mujoco.mj_setState(m, data, row, STATE_SPEC)
         mujoco.mj_forward(m, data)
         for leg in (1, 3):
             assert data.sensor(f"foot{leg}_force").data[0] == 0.0
@@ -316,7 +253,7 @@ def test_broken_legs_carry_no_load_and_do_not_move(broken: LeggedPhysicsTask) ->
 
 
 # -- cached steps against one continuous simulation ------------------------------------
-def test_cached_steps_match_continuous_simulation(intact: LeggedPhysicsTask) -> None:
+def test_cached_steps_match_continuous_simulation(intact: LeggedPhysics) -> None:
     """The error the cache accepts: a step from the settled stance instead of from where the
     last one ended. Measured on random step sequences (20 sequences, legs half planted):
     mean 0.1 mm and 0.015 deg per step, at worst 2.3 mm and 1.1 deg; the tolerance here is
@@ -326,7 +263,7 @@ def test_cached_steps_match_continuous_simulation(intact: LeggedPhysicsTask) -> 
     for _ in range(20):
         seq = rng.integers(1, 5, size=(8, N_LEGS))
         seq[:, rng.random(N_LEGS) < 0.5] = 1
-        chain = intact.chain(seq)
+        chain = intact.chain(reached(intact, seq), initial_stance(intact))
         k = (chain["stopped_at"] or len(seq) + 1) - 1
         cont = continuous_run(intact, seq[: k + 1] if chain["stopped_at"] else seq)
         agree += int(cont["stopped_at"] == chain["stopped_at"])
@@ -343,8 +280,8 @@ def test_cached_steps_match_continuous_simulation(intact: LeggedPhysicsTask) -> 
 
 
 def test_reference_gait_walks_the_intact_body_near_the_minimal_optimum(
-        intact: LeggedPhysicsTask) -> None:
-    ref = intact.reference_gait()
+        intact: LeggedPhysics) -> None:
+    ref = intact.reference()
     assert ref["kind"] == "measured"
     assert 0.8 * ref["minimal_distance_per_step"] < ref["distance_per_step"] <= \
         1.05 * ref["minimal_distance_per_step"]
@@ -353,23 +290,22 @@ def test_reference_gait_walks_the_intact_body_near_the_minimal_optimum(
     assert abs(cont["poses"][-1, 0] - ref["poses"][-1, 0]) < 0.01 * ref["poses"][-1, 0]
 
 
-def test_broken_reference_says_how_it_was_obtained(broken: LeggedPhysicsTask) -> None:
-    ref = broken.reference_gait()
+def test_broken_reference_says_how_it_was_obtained(broken: LeggedPhysics) -> None:
+    ref = broken.reference()
     # every gait of the minimal optimal family falls in this model (module docstring)
     assert ref["family_fallen"] == ref["family_size"] > 0 and ref["kind"] == "scaled"
-    intact = LeggedPhysicsTask(CONFIG).reference_gait()
+    intact = LeggedPhysics(CONFIG, evaluation_steps=STEPS).reference()
     assert ref["distance_per_step"] == pytest.approx(
         ref["minimal_distance_per_step"] * intact["distance_per_step"] /
         intact["minimal_distance_per_step"])
 
 
-def test_step_result_does_not_depend_on_its_batch(intact: LeggedPhysicsTask) -> None:
+def test_step_result_does_not_depend_on_its_batch(intact: LeggedPhysics) -> None:
     sim = intact.simulator
     rng = np.random.default_rng(5)
     before = np.ones((6, N_LEGS), dtype=np.int64)
     after = rng.integers(1, 5, (6, N_LEGS))
-    intact.rest([before[0]])
-    init = np.repeat(intact.cache.rest[StepCache.key(before[0])][0][None], 6, axis=0)
+    init = np.repeat(intact.rest_state(before[0])[None], 6, axis=0)
     together = sim.simulate(init, before, after)
     for i in (0, 3, 5):
         alone = sim.simulate(init[i:i + 1], before[i:i + 1], after[i:i + 1])[0]
@@ -379,16 +315,15 @@ def test_step_result_does_not_depend_on_its_batch(intact: LeggedPhysicsTask) -> 
 
 def test_step_kernel_composes_body_frame_steps_and_pays_reward_17() -> None:
     from qdsega.layered import Outcome
-    from qdsega.tasks.legged.minimal import LeggedMinimalTask
-    from qdsega.tasks.legged.physics import _phys_step
+    from qdsega.tasks.legged.physics import LeggedPhysicsData, LeggedSteps
+    from qdsega.tasks.legged.physics import _step as _phys_step
+    from qdsega.tasks.legged.task import legged_params
 
-    prm = LeggedMinimalTask(CONFIG)._params  # the physics task appends its lower penalty
-    prm = np.concatenate([prm, [-77.0]])
     pairs = np.array([[0, 1, 2, -1]])
-    delta = np.array([[0.1, 0.02, 0.1]] * 3)
-    tumbled = np.array([0, 1, 0])
-    reason = np.array([0, 0, int(LowerAgentReason.SATURATED)])
-    data = (pairs, delta, tumbled, reason, prm)
+    steps = LeggedSteps(delta=np.array([[0.1, 0.02, 0.1]] * 3), tumbled=np.array([0, 1, 0]),
+                        reason=np.array([0, 0, int(LowerAgentReason.SATURATED)]))
+    data = LeggedPhysicsData(np.ones((1, N_LEGS), dtype=np.int64), np.zeros(4, dtype=np.int64),
+                             pairs, steps, legged_params(CONFIG), -77.0)
     rng = np.random.default_rng(0)
     env = np.array([1.0, 2.0, math.pi / 2])
     r, code, _, why = _phys_step(data, 0, 0, 0, env, rng)
@@ -455,7 +390,7 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken
     assert record["reference"]["broken"]["reference_gait"]["kind"] == "scaled"
     assert (full / "figures" / "tracks.png").exists()
     # --video: the generation before the failure (intact) and the last (legs 1, 3 red)
-    from qdsega.render import read_video
+    from qdsega.sim.render import read_video
 
     intact, broken = (read_video(full / "videos" / f"gen{g:03d}.mp4") for g in (2, 3))
     assert intact.shape[1:] == broken.shape[1:] == (480, 640, 3)
@@ -489,13 +424,13 @@ def test_video_needs_physics(tmp_path, capsys) -> None:
     assert not (tmp_path / "v").exists()
 
 
-def test_episode_frames_render_headless(intact: LeggedPhysicsTask) -> None:
-    from qdsega.render import OffscreenRenderer
-    from qdsega.tasks.legged.physics import episode_frames
+def test_episode_frames_render_headless(intact: LeggedPhysics) -> None:
+    from qdsega.sim.render import OffscreenRenderer
+    from qdsega.tasks.legged.reference import episode_frames
 
     renderer = OffscreenRenderer(intact.model, 160, 120, camera="track")
     try:
-        frames, fps = episode_frames(intact, intact.reference_gait()["targets"][:2], renderer,
+        frames, fps = episode_frames(intact, intact.reference()["targets"][:2], renderer,
                                      fps=10.0)
     finally:
         renderer.close()

@@ -1,0 +1,88 @@
+"""The transition cache: each distinct simulated transition once, in flat arrays for numba.
+
+Why transitions can be cached at all is in ``DESIGN.md``: the upper agent waits until
+every lower agent has arrived, so a transition's outcome depends on (from-state, to-state)
+only. A transition is keyed by the bytes of both states' genes (``transition_key``) and
+stored as one row of fixed-size *fields* (e.g. the lower agents' reason) and, optionally,
+a variable number of *samples* (e.g. the joint angles along the motion) appended to one
+pool; a row with samples also gets the fields ``start`` and ``length`` into the pool.
+Arrays grow by doubling and ``columns`` hands out views, so adding costs no copy of what
+is stored. What is cached never changes a result: a transition's simulation does not
+depend on its batch (tested), so an empty cache after a resume gives the same run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+#: a column's (dtype, shape of one entry)
+ColumnSpec = tuple[Any, tuple[int, ...]]
+
+
+def transition_key(before: np.ndarray, after: np.ndarray | None = None) -> bytes:
+    """The cache key of the transition ``before -> after`` (or of the state ``before``)."""
+    key = np.ascontiguousarray(before, np.int64).tobytes()
+    return key if after is None else key + np.ascontiguousarray(after, np.int64).tobytes()
+
+
+def _grown(array: np.ndarray, needed: int) -> np.ndarray:
+    if needed <= array.shape[0]:
+        return array
+    size = array.shape[0]
+    while size < needed:
+        size *= 2
+    out = np.zeros((size, *array.shape[1:]), dtype=array.dtype)
+    out[: array.shape[0]] = array
+    return out
+
+
+class TransitionCache:
+    """Simulated transitions: ``index`` (key -> row), fields per row, pooled samples."""
+
+    def __init__(self, fields: Mapping[str, ColumnSpec],
+                 samples: Mapping[str, ColumnSpec] | None = None) -> None:
+        self.index: dict[bytes, int] = {}
+        self.n = 0  # transitions stored
+        self.n_samples = 0  # samples stored
+        specs = dict(fields)
+        if samples:
+            specs.update(start=(np.int64, ()), length=(np.int64, ()))
+        self._fields = {k: np.zeros((1024, *shape), dtype) for k, (dtype, shape) in specs.items()}
+        self._samples = {k: np.zeros((1 << 16, *shape), dtype)
+                         for k, (dtype, shape) in (samples or {}).items()}
+
+    def __len__(self) -> int:
+        return self.n
+
+    def add(self, key: bytes, record: Mapping[str, Any],
+            samples: Mapping[str, np.ndarray] | None = None) -> int:
+        """Store one transition; returns its row."""
+        row = self.n
+        for name in self._fields:
+            self._fields[name] = _grown(self._fields[name], row + 1)
+        if self._samples:
+            k = len(next(iter(samples.values())))
+            for name, values in samples.items():
+                self._samples[name] = _grown(self._samples[name], self.n_samples + k)
+                self._samples[name][self.n_samples:self.n_samples + k] = values
+            record = {**record, "start": self.n_samples, "length": k}
+            self.n_samples += k
+        for name, value in record.items():
+            self._fields[name][row] = value
+        self.index[key] = row
+        self.n += 1
+        return row
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Views of every field ``(n, ...)`` and every sample pool ``(n_samples, ...)``."""
+        out = {k: v[: self.n] for k, v in self._fields.items()}
+        out.update({k: v[: self.n_samples] for k, v in self._samples.items()})
+        return out
+
+    def samples(self, row: int) -> dict[str, np.ndarray]:
+        """Copies of the samples of one stored transition."""
+        a, n = int(self._fields["start"][row]), int(self._fields["length"][row])
+        return {k: v[a:a + n].copy() for k, v in self._samples.items()}

@@ -1,0 +1,263 @@
+"""The 12-legged robot's lower agents in MuJoCo: servo targets, step sequencing, verdicts.
+
+Each leg has a swing and a lift servo (``models/legged12``); a leg state maps to a
+(swing, lift) target (``targets``). A step from leg states ``i`` to ``j`` is sequenced in
+up to three phases, each with cosine setpoint ramps:
+
+    lift   legs that go from down (1, 2) to up (3, 4) raise their feet,
+    swing  legs whose swing changes turn (a down leg pushes on the ground: 1 -> 2 drives),
+    lower  legs that go from up to down put their feet on the ground.
+
+Lifting before swinging and lowering after it is what keeps a returning foot from
+dragging on the ground (a 2 -> 3 leg swings in the air); a phase that no leg needs is
+skipped. After the ramps the step has *arrived* when every working joint is within
+``tolerance_deg`` of its target and turns slower than ``velocity_tolerance`` and the torso
+is at rest (``body_speed_tolerance``). The two-stage simulation and the verdicts otherwise
+(``SATURATED``, ``TIMEOUT``, ``DIVERGED``) are the shared layer's (``qdsega.sim.rollout``);
+tumbling is ``qdsega.tasks.legged.support``.
+
+Broken legs (PyMJCF, ``scene``): their servos and joints are removed, the leg is folded
+up (lift ``broken_fold_deg``) and its foot collides with nothing, so it neither moves nor
+carries load, as in the minimal model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from qdsega.layered import LowerAgentReason
+from qdsega.sim.models import load_mjcf
+from qdsega.sim.rollout import BatchRollout, healthy_rows, saturated
+from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
+from qdsega.tasks.legged.support import support_check
+
+BROKEN_RGBA = (0.85, 0.15, 0.15, 1.0)
+
+
+def scene(broken_legs: tuple[int, ...], physics: LeggedPhysicsConfig):
+    """The scene as a PyMJCF model, the given legs broken (see the module docstring)."""
+    root = load_mjcf("legged12")
+    for leg in broken_legs:
+        for kind in ("swing", "lift"):
+            root.find("sensor", f"{kind}{leg}_torque").remove()
+            root.find("actuator", f"{kind}{leg}").remove()
+            root.find("joint", f"{kind}{leg}").remove()
+        sign = 1.0 if leg % 2 == 1 else -1.0  # the lift axes are mirrored
+        root.find("body", f"thigh{leg}").euler = [sign * physics.broken_fold_deg, 0.0, 0.0]
+        foot = root.find("geom", f"foot{leg}")
+        foot.contype, foot.conaffinity = 0, 0
+        for name in (f"thigh{leg}", f"shank{leg}", f"foot{leg}", f"foot{leg}_visual"):
+            root.find("geom", name).rgba = list(BROKEN_RGBA)
+    return root
+
+
+def swing_angle(model: mujoco.MjModel, config: LeggedConfig) -> float:
+    """Swing [rad] that puts a foot ``config.swing`` ahead of its hip (from the thigh length)."""
+    thigh = float(np.linalg.norm(model.geom("foot1").pos[:2]))
+    if config.swing >= thigh:
+        raise ValueError(f"swing {config.swing} m does not fit a {thigh} m thigh")
+    return math.asin(config.swing / thigh)
+
+
+def cosine_ramp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray, start: np.ndarray,
+                duration: float | np.ndarray) -> np.ndarray:
+    """Setpoints ``(len(t), n)`` moving from q0 to q1 over [start, start + duration]."""
+    tau = np.clip((np.asarray(t)[:, None] - start[None, :]) / duration, 0.0, 1.0)
+    return q0 + (q1 - q0) * 0.5 * (1.0 - np.cos(np.pi * tau))
+
+
+def torso_pose(state: np.ndarray, qpos_adr: int) -> tuple[float, float, float]:
+    """(x, y, yaw) of the torso from a FULLPHYSICS state row (yaw of its forward axis)."""
+    q = state[1 + qpos_adr:1 + qpos_adr + 7]
+    w, x, y, z = q[3:7]
+    fwd_x = 1.0 - 2.0 * (y * y + z * z)
+    fwd_y = 2.0 * (x * y + w * z)
+    return float(q[0]), float(q[1]), math.atan2(fwd_y, fwd_x)
+
+
+def body_delta(start: tuple[float, float, float], end: tuple[float, float, float]
+               ) -> tuple[float, float, float]:
+    """End pose in the frame of the start pose: (forward, left, turn)."""
+    x0, y0, th0 = start
+    dxw, dyw = end[0] - x0, end[1] - y0
+    c, s = math.cos(th0), math.sin(th0)
+    turn = (end[2] - th0 + math.pi) % (2.0 * math.pi) - math.pi
+    return c * dxw + s * dyw, -s * dxw + c * dyw, turn
+
+
+@dataclass
+class Transition:
+    """One simulated step: the lower agents' answer, a tumble, and where the robot ended."""
+
+    reason: LowerAgentReason
+    tumbled: bool
+    end_state: np.ndarray  # FULLPHYSICS state at the end of the step
+    duration: float  # [s] from the start to the end of the step
+    fall_time: float  # [s] into the step at which the support rule saw a tumble (nan: none)
+    fall_kind: int  # which rule saw it (``qdsega.tasks.legged.support``)
+    states: np.ndarray | None = None  # the trajectory, when asked for (video, tests)
+
+
+class TransitionSimulator:
+    """Steps of the legged robot in MuJoCo, many at a time (``BatchRollout``)."""
+
+    def __init__(self, model: mujoco.MjModel, legged: LeggedConfig,
+                 config: LeggedPhysicsConfig, broken: np.ndarray) -> None:
+        self.model = model
+        self.config = config
+        self.batch = BatchRollout(model, nthread=config.nthread)
+        self.dt = self.batch.dt
+        self.working = np.flatnonzero(~np.asarray(broken, dtype=bool))
+        self.swing = swing_angle(model, legged)
+        self.lift = math.radians(config.lift_deg)
+        # named access, once: actuators, joints and sensors of the working legs
+        legs = [leg + 1 for leg in self.working]
+        self.ctrl_swing = np.array([model.actuator(f"swing{leg}").id for leg in legs])
+        self.ctrl_lift = np.array([model.actuator(f"lift{leg}").id for leg in legs])
+        jnt = [model.joint(f"{kind}{leg}").id for leg in legs for kind in ("swing", "lift")]
+        self.joint_qpos = np.array([model.jnt_qposadr[j] for j in jnt])
+        self.joint_qvel = np.array([model.jnt_dofadr[j] for j in jnt])
+        self.root_qpos = int(model.jnt_qposadr[model.joint("root").id])
+        self.root_qvel = int(model.jnt_dofadr[model.joint("root").id])
+
+        def adr(name):
+            return int(model.sensor_adr[model.sensor(name).id])
+
+        self.force_adr = np.array([adr(f"foot{leg}_force") for leg in legs])
+        self.pos_adr = np.array([adr(f"foot{leg}_pos") for leg in legs])
+        self.com_adr, self.torso_adr, self.up_adr = adr("com"), adr("torso_force"), adr("torso_up")
+        self.torque_adr = np.array([adr(f"{kind}{leg}_torque") for leg in legs
+                                    for kind in ("swing", "lift")])
+        self.torque_limit = np.array([model.actuator_forcerange[model.actuator(
+            f"{kind}{leg}").id, 1] for leg in legs for kind in ("swing", "lift")])
+
+    # -- leg states -> servo targets --------------------------------------------------
+    def targets(self, leg_states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(swing, lift) targets [rad] of the working legs for leg states 1-4 ``(..., 12)``."""
+        st = np.asarray(leg_states)[..., self.working]
+        swing = np.where((st == 1) | (st == 3), self.swing, -self.swing)
+        lift = np.where(st >= 3, self.lift, 0.0)
+        return swing, lift
+
+    def joint_targets(self, leg_states: np.ndarray) -> np.ndarray:
+        """Targets in the order of ``joint_qpos`` (swing, lift per working leg)."""
+        swing, lift = self.targets(leg_states)
+        return np.stack([swing, lift], axis=-1).reshape(*swing.shape[:-1], -1)
+
+    def schedule(self, before: np.ndarray, after: np.ndarray) -> tuple[float, float, float, float]:
+        """Start times of the lift, swing and lower phases and the end of the ramps [s]."""
+        cfg = self.config
+        s0, l0 = self.targets(before)
+        s1, l1 = self.targets(after)
+        t_lift = 0.0
+        t_swing = t_lift + (cfg.lift_time_s if np.any(l1 > l0) else 0.0)
+        t_lower = t_swing + (cfg.swing_time_s if np.any(s1 != s0) else 0.0)
+        return t_lift, t_swing, t_lower, t_lower + (cfg.lower_time_s if np.any(l1 < l0) else 0.0)
+
+    def control(self, before: np.ndarray, after: np.ndarray, n_steps: int) -> np.ndarray:
+        """``(n_steps, nu)`` setpoints of the step before -> after (see the module docstring)."""
+        cfg = self.config
+        s0, l0 = self.targets(before)
+        s1, l1 = self.targets(after)
+        t_lift, t_swing, t_lower, _ = self.schedule(before, after)
+        times = np.arange(n_steps) * self.dt
+        lift_start = np.where(l1 > l0, t_lift, t_lower)
+        lift_time = np.where(l1 > l0, cfg.lift_time_s, cfg.lower_time_s)
+        ctrl = np.zeros((n_steps, self.model.nu))
+        ctrl[:, self.ctrl_swing] = cosine_ramp(s0, s1, times, np.full(s0.size, t_swing),
+                                               cfg.swing_time_s)
+        ctrl[:, self.ctrl_lift] = cosine_ramp(l0, l1, times, lift_start, lift_time[None, :])
+        return ctrl
+
+    # -- physics ------------------------------------------------------------------------
+    def tumble_step(self, sensordata: np.ndarray) -> int:
+        """First row of ``sensordata`` at which the robot tumbles, or -1 (``support_check``)."""
+        return self.tumble(sensordata)[0]
+
+    def tumble(self, sensordata: np.ndarray) -> tuple[int, int]:
+        """``(row, kind)`` of the first tumble in ``sensordata`` (``support_check``)."""
+        cfg = self.config
+        row, kind = support_check(
+            sensordata, self.force_adr, self.pos_adr, self.com_adr, self.torso_adr,
+            self.up_adr, cfg.load_threshold_n, cfg.support_margin,
+            max(1, round(cfg.tumble_persist_s / self.dt)),
+            math.cos(math.radians(cfg.max_tilt_deg)))
+        return int(row), int(kind)
+
+    def stance(self, leg_states: np.ndarray) -> np.ndarray:
+        """The robot standing in ``leg_states``, dropped from 1 mm, not yet settled."""
+        model, data = self.model, self.batch.datas[0]
+        mujoco.mj_resetData(model, data)
+        data.qpos[self.root_qpos + 2] += 0.001
+        data.qpos[self.joint_qpos] = self.joint_targets(leg_states)
+        mujoco.mj_forward(model, data)
+        return self.batch.state(data)
+
+    def rest_states(self, leg_states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each stance ``(n, 12)`` settled for ``rest_settle_s``: states, and whether it fell."""
+        n_steps = int(round(self.config.rest_settle_s / self.dt))
+        initial = np.stack([self.stance(st) for st in leg_states])
+        control = np.zeros((len(leg_states), n_steps, self.model.nu))
+        for i, st in enumerate(leg_states):
+            swing, lift = self.targets(st)
+            control[i, :, self.ctrl_swing] = swing[:, None]
+            control[i, :, self.ctrl_lift] = lift[:, None]
+        state, sensordata = self.batch.run(initial, control)
+        # a stance that falls, or whose settling fails in physics, holds nothing
+        fell = np.array([self.tumble_step(sensordata[i]) >= 0 or
+                         not healthy_rows(state[i], float(initial[i, 0])).all()
+                         for i in range(len(leg_states))])
+        return state[:, -1].copy(), fell
+
+    def _arrived(self, st: np.ndarray, goal: np.ndarray, ramp_end: float) -> np.ndarray:
+        """Per row: past the ramps, every lower agent arrived and the robot at rest."""
+        cfg = self.config
+        nq = self.model.nq
+        qpos = st[:, 1:1 + nq]
+        qvel = st[:, 1 + nq:1 + nq + self.model.nv]
+        elapsed = st[:, 0] - st[0, 0] + self.dt
+        body_speed = np.linalg.norm(qvel[:, self.root_qvel:self.root_qvel + 3], axis=1)
+        with np.errstate(invalid="ignore"):
+            return (elapsed >= ramp_end - 1e-9) & \
+                np.all(np.abs(qpos[:, self.joint_qpos] - goal) < math.radians(cfg.tolerance_deg),
+                       axis=1) & \
+                np.all(np.abs(qvel[:, self.joint_qvel]) < cfg.velocity_tolerance, axis=1) & \
+                (body_speed < cfg.body_speed_tolerance)
+
+    def simulate(self, initial: np.ndarray, before: np.ndarray, after: np.ndarray, *,
+                 keep_states: bool = False) -> list[Transition]:
+        """Simulate the steps ``before[i] -> after[i]`` (leg states 1-4) from ``initial[i]``,
+        each to its own horizons (``BatchRollout.staged``): its result does not depend on
+        the batch it is in."""
+        cfg = self.config
+        ramp_end = np.array([self.schedule(b, a)[3] for b, a in zip(before, after, strict=True)])
+        first = np.ceil((ramp_end + min(cfg.first_settle_s, cfg.settle_timeout_s)) / self.dt)
+        first = first.astype(int) + 1
+        total = np.ceil((ramp_end + cfg.settle_timeout_s) / self.dt).astype(int) + 1
+        control = np.stack([self.control(b, a, int(total.max())) for b, a in
+                            zip(before, after, strict=True)])
+        goal = [self.joint_targets(a) for a in after]
+        runs = self.batch.staged(
+            np.asarray(initial), control, first_steps=first, total_steps=total,
+            arrived=lambda i, st: bool((self._arrived(st, goal[i], ramp_end[i])
+                                        & healthy_rows(st)).any()))
+        out = []
+        for i, (st, sd) in enumerate(runs):
+            end, reason = self.batch.verdict(
+                self._arrived(st, goal[i], ramp_end[i]), healthy_rows(st, float(initial[i][0])),
+                lambda row, sd=sd: saturated(sd[row], self.torque_adr, self.torque_limit,
+                                             cfg.saturation_fraction))
+            fall, kind = self.tumble(sd)
+            tumbled = 0 <= fall <= end or (fall >= 0 and reason != LowerAgentReason.REACHED)
+            start = float(initial[i][0])
+            out.append(Transition(
+                reason=reason, tumbled=bool(tumbled), end_state=st[end].copy(),
+                duration=float(st[end, 0]) - start,
+                fall_time=float(st[fall, 0]) - start if tumbled else math.nan,
+                fall_kind=kind if tumbled else 0,
+                states=st[:end + 1].copy() if keep_states else None))
+        return out

@@ -1,0 +1,118 @@
+"""The shared simulation layer: health check, verdicts, two-stage batches, and both robots'
+physics failures answered the same way."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from qdsega.layered import LowerAgentReason
+from qdsega.sim.rollout import BatchRollout, healthy_rows, saturated
+
+PENDULUM = """
+<mujoco>
+  <option timestep="0.01"/>
+  <worldbody>
+    <body>
+      <joint name="hinge" type="hinge" axis="0 1 0" damping="0.1"/>
+      <geom type="capsule" fromto="0 0 0 0 0 -0.5" size="0.02" mass="1"/>
+    </body>
+  </worldbody>
+  <actuator><position name="servo" joint="hinge" kp="20" kv="2"/></actuator>
+  <sensor><actuatorfrc name="force" actuator="servo"/></sensor>
+</mujoco>
+"""
+
+
+def rows(times, bad=None):
+    out = np.zeros((len(times), 3))
+    out[:, 0] = times
+    if bad is not None:
+        out[bad, 1] = np.nan
+    return out
+
+
+def test_health_is_finite_state_and_time_going_forward():
+    assert healthy_rows(rows([0.1, 0.2, 0.3])).all()
+    np.testing.assert_array_equal(healthy_rows(rows([0.1, 0.2, 0.3, 0.4], bad=1)),
+                                  [True, False, False, False])
+    # MuJoCo's reset after a bad acceleration sends time back: unhealthy from there on
+    np.testing.assert_array_equal(healthy_rows(rows([0.1, 0.2, 0.0, 0.1])),
+                                  [True, True, False, False])
+    assert not healthy_rows(rows([0.1, 0.2]), t_start=0.5)[0]  # reset before the first row
+
+
+def test_verdict_reached_diverged_saturated_timeout():
+    batch = BatchRollout(mujoco.MjModel.from_xml_string(PENDULUM), nthread=1)
+    ok = np.ones(5, dtype=bool)
+    arrived = np.array([False, False, True, True, False])
+    assert batch.verdict(arrived, ok, lambda row: True) == (2, LowerAgentReason.REACHED)
+    # an arrival after the physics failed does not count; the step ends at the last
+    # healthy row
+    sick = np.array([True, True, False, False, False])
+    assert batch.verdict(arrived, sick, lambda row: False) == (1, LowerAgentReason.DIVERGED)
+    assert batch.failures == 1
+    never = np.zeros(5, dtype=bool)
+    assert batch.verdict(never, ok, lambda row: row == 4) == (4, LowerAgentReason.SATURATED)
+    assert batch.verdict(never, ok, lambda row: False) == (4, LowerAgentReason.TIMEOUT)
+    assert batch.failures == 1
+    assert saturated(np.array([0.0, -3.96]), np.array([1]), np.array([4.0]), 0.99)
+    assert not saturated(np.array([0.0, -3.9]), np.array([1]), np.array([4.0]), 0.99)
+
+
+def test_staged_runs_late_transitions_on_to_their_own_timeout():
+    model = mujoco.MjModel.from_xml_string(PENDULUM)
+    batch = BatchRollout(model, nthread=2)
+    data = mujoco.MjData(model)
+    initial = np.stack([batch.state(data)] * 3)
+    # three setpoints: 0 (already there), 0.5 rad (reached), 3 rad (far: late)
+    control = np.zeros((3, 60, 1))
+    control[1], control[2] = 0.5, 3.0
+    first, total = np.array([10, 10, 10]), np.array([60, 60, 40])
+    asked = []
+
+    def arrived(i, states):
+        asked.append(i)
+        return bool(np.any(np.abs(states[:, 1] - control[i, 0, 0]) < 0.05))
+
+    runs = batch.staged(initial, control, first_steps=first, total_steps=total, arrived=arrived)
+    assert sorted(asked) == [0, 1, 2]
+    assert [len(st) for st, _ in runs] == [10, 60, 40]  # 1 had not arrived in 10 steps either
+    assert batch.mj_steps == 3 * 10 + 2 * 50
+    times = runs[2][0][:, 0]
+    np.testing.assert_allclose(np.diff(times), model.opt.timestep)  # one continuous run
+    # the second stage continues the first: the same as one rollout within solver tolerance
+    whole, _ = batch.run(initial[2:], control[2:, :40])
+    np.testing.assert_allclose(runs[2][0], whole[0], atol=1e-9)
+
+
+def test_both_robots_answer_a_physics_failure_as_diverged_and_count_it():
+    """An absurd time step makes MuJoCo warn and reset the state (time goes back); both
+    robots' lower agents answer DIVERGED and count it (the arm once took it for TIMEOUT)."""
+    from qdsega.tasks.arm.config import ArmConfig
+    from qdsega.tasks.arm.physics import ArmPhysics
+    from qdsega.tasks.legged.config import LeggedConfig
+    from qdsega.tasks.legged.physics import LeggedPhysics
+
+    arm = ArmPhysics(ArmConfig())
+    arm.simulator.model.opt.timestep = 1.0
+    q1 = np.zeros((1, 10))
+    q1[0, 0] = math.radians(40)
+    before = arm.simulator.batch.failures
+    move = arm.simulator.simulate(np.zeros((1, 10)), q1)[0]
+    assert move.reason == LowerAgentReason.DIVERGED
+    assert arm.simulator.batch.failures == before + 1
+    legged = LeggedPhysics(LeggedConfig(), evaluation_steps=30)
+    sim = legged.simulator
+    sim.model.opt.timestep = 1.0
+    start = np.ones(12, dtype=np.int64)
+    lift2 = start.copy()
+    lift2[1] = 3
+    step = sim.simulate(sim.stance(start)[None], start[None], lift2[None])[0]
+    assert step.reason == LowerAgentReason.DIVERGED and sim.batch.failures == 1
+
+
+def test_nthread_is_checked():
+    with pytest.raises(ValueError, match="nthread"):
+        BatchRollout(mujoco.MjModel.from_xml_string(PENDULUM), nthread=0)
