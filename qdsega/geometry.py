@@ -123,3 +123,36 @@ def inside_convex_hull(xs: np.ndarray, ys: np.ndarray, px: float, py: float,
         if (ex * (py - ys[a]) - ey * (px - xs[a])) / length <= margin:
             return False
     return True
+
+
+@njit(cache=True)
+def hull_margin(xs: np.ndarray, ys: np.ndarray, px: float, py: float) -> float:
+    """Signed distance of p to the boundary of the points' convex hull: > 0 inside (the
+    largest ``margin`` at which ``inside_convex_hull`` still holds), <= 0 outside or on a
+    degenerate hull (fewer than 3 vertices: minus the distance to its points and segment)."""
+    n = xs.shape[0]
+    if n == 0:
+        return -np.inf
+    hull = convex_hull(xs, ys)
+    m = hull.shape[0]
+    if m < 3:
+        best = np.inf
+        for i in range(m):
+            a = hull[i]
+            b = hull[(i + 1) % m]
+            best = min(best, point_segment_distance(px, py, xs[a], ys[a], xs[b], ys[b]))
+        return -best
+    inside = np.inf
+    outside = np.inf
+    is_inside = True
+    for e in range(m):
+        a = hull[e]
+        b = hull[(e + 1) % m]
+        ex = xs[b] - xs[a]
+        ey = ys[b] - ys[a]
+        signed = (ex * (py - ys[a]) - ey * (px - xs[a])) / np.sqrt(ex * ex + ey * ey)
+        if signed <= 0.0:
+            is_inside = False
+        inside = min(inside, signed)
+        outside = min(outside, point_segment_distance(px, py, xs[a], ys[a], xs[b], ys[b]))
+    return inside if is_inside else -outside

@@ -1,0 +1,78 @@
+"""compare_models end to end, on tiny runs: the files, the summary, resume, refusals."""
+
+import pytest
+
+from experiments import arm_environment_change as arm_exp
+from experiments import compare_models as exp
+from experiments import legged_leg_failure as legged_exp
+from qdsega.io import read_csv, read_json
+
+
+@pytest.fixture(scope="module")
+def legged_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "legged"
+    legged_exp.main(["--backend", "minimal", "--preset", "selective", "--seed", "1", "--trials",
+                     "40", "--generations-before", "2", "--generations-after", "1", "--quiet",
+                     "--out", str(out)])
+    return out
+
+
+def test_legged_comparison_writes_every_output_and_resumes(tmp_path, legged_run, monkeypatch):
+    monkeypatch.setattr(exp, "CHUNK", 40)
+    args = ["--robot", "legged", "--random", "10", "--runs", str(legged_run), "--quiet"]
+    whole = tmp_path / "whole"
+    assert exp.main([*args, "--out", str(whole)]) == 0
+    summary = read_json(whole / "summary.json")
+    assert summary["sources"]["random"] == 20 and summary["sources"]["episode"] > 0
+    fit = summary["calibration"]["fit"]
+    assert fit["c_u"] > 0 and 0 <= fit["v"] <= 3
+    assert set(summary["calibration"]["held_out_before"]["tumble_verdicts"]) == {
+        "both_stand", "both_tumble", "minimal_only_tumbles", "physics_only_tumbles"}
+    moved = read_csv(whole / "transfer.csv")
+    assert {r["evaluated_on"] for r in moved} == {"minimal", "minimal_calibrated", "physics"}
+    assert {r["policy"] for r in moved} == {"recorded actions (open loop)",
+                                            "Q-table (closed loop)"}
+    # the saved policy, run again on its own backend, walks what the run measured
+    metrics = {int(r["generation"]): r for r in read_csv(legged_run / "metrics.csv")}
+    for r in moved:
+        if r["policy"].startswith("Q-table") and r["evaluated_on"] == "minimal":
+            measured = metrics[int(r["generation"])]["distance_per_step"]
+            assert float(r["distance_per_step"]) == float(measured)
+    for name in ("transitions.png", "tumble_vs_margin.png"):
+        assert (whole / "figures" / name).stat().st_size > 0
+    # killed after two chunks: the resumed comparison simulates the rest, same table
+    part = tmp_path / "part"
+    part.mkdir()
+    rows = (whole / "transitions.csv").read_text().splitlines(keepends=True)
+    (part / "transitions.partial.csv").write_text("".join(rows[:81]))
+    assert exp.main([*args, "--out", str(part), "--resume"]) == 0
+    assert (part / "transitions.csv").read_text() == (whole / "transitions.csv").read_text()
+    assert read_json(part / "summary.json")["calibration"] == summary["calibration"]
+
+
+def test_arm_comparison_carries_a_kept_q_table_to_both_backends(tmp_path):
+    run = tmp_path / "arm"
+    arm_exp.main(["--case", "orbit", "--backend", "minimal", "--preset", "selective", "--seed",
+                  "2", "--trials", "60", "--generations-before", "2", "--generations-after",
+                  "1", "--quiet", "--out", str(run)])
+    out = tmp_path / "cmp"
+    assert exp.main(["--robot", "arm", "--random", "8", "--runs", str(run), "--quiet",
+                     "--out", str(out)]) == 0
+    summary = read_json(out / "summary.json")
+    assert summary["transitions"] >= 8 and summary["calibration"]["fit"]["joint_speed_deg_s"] > 0
+    moved = {r["evaluated_on"]: r for r in read_csv(out / "transfer.csv")}
+    assert set(moved) == {"minimal", "minimal_calibrated", "physics"}
+    # on its own backend the kept policy does what the run measured at its last generation
+    last = read_csv(run / "metrics.csv")[-1]
+    assert float(moved["minimal"]["greedy_success_rate"]) == float(last["greedy_success_rate"])
+
+
+def test_refusals(tmp_path, capsys):
+    for argv, words in ((["--robot", "legged", "--out", str(tmp_path / "x"), "--runs",
+                          str(tmp_path)], "not a run directory"),
+                        (["--robot", "arm", "--out", str(tmp_path / "y"), "--random", "-1"],
+                         "--random")):
+        with pytest.raises(SystemExit) as err:
+            exp.main(argv)
+        assert err.value.code == 2 and words in capsys.readouterr().err
+        assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
