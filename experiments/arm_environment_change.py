@@ -33,7 +33,13 @@ from qdsega.cli import (
     trials_int,
 )
 from qdsega.runner import Run, RunDirError
-from qdsega.tasks.arm.config import DEFAULT_PRESET, PRESETS, ArmConfig, ArmPhysicsConfig
+from qdsega.tasks.arm.config import (
+    DEFAULT_PRESET,
+    MINIMAL_MODELS,
+    PRESETS,
+    ArmConfig,
+    ArmPhysicsConfig,
+)
 from qdsega.tasks.arm.kinematic import check_feasible
 from qdsega.tasks.arm.task import ArmTask
 
@@ -56,10 +62,11 @@ class ArmExperimentConfig:
     backend: Literal["minimal", "physics"] = "physics"
     generations_before: int = 30  # paper: 30 reproductions in the normal environment
     generations_after: int = 20  # paper: another 20 after the change
-    trials: int = 1000  # paper: 1000 trials per learning dynamics
+    trials: int | None = None  # None: the preset's (paper: 1000 per learning dynamics)
     new_goal: tuple[float, float] = DEFAULT_NEW_GOAL
     new_orbit: tuple[float, float, float] = DEFAULT_NEW_ORBIT
     preset: str = DEFAULT_PRESET
+    minimal_model: str = "stepper"  # the minimal backend's constants (MINIMAL_MODELS)
     video: bool = False  # render the greedy episodes of the recorded generations
 
     @property
@@ -68,7 +75,7 @@ class ArmExperimentConfig:
 
     def arms(self) -> tuple[ArmConfig, ArmConfig]:
         """The arm task's configuration before and after the change."""
-        before = PRESETS[self.preset].arm
+        before = MINIMAL_MODELS[self.minimal_model].apply(PRESETS[self.preset].arm)
         if self.case == "goal":
             after = dataclasses.replace(before, goal_center=self.new_goal)
         else:
@@ -82,7 +89,14 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
     if cfg.preset not in PRESETS:
         raise ValueError(f"unknown preset {cfg.preset!r}; known: {', '.join(PRESETS)}")
     preset = PRESETS[cfg.preset]
-    qd = dataclasses.replace(preset.qdsega, trials_per_generation=cfg.trials)
+    qd = preset.qdsega if cfg.trials is None else dataclasses.replace(
+        preset.qdsega, trials_per_generation=cfg.trials)
+    if cfg.minimal_model not in MINIMAL_MODELS:
+        raise ValueError(f"unknown minimal model {cfg.minimal_model!r}; known: "
+                         f"{', '.join(MINIMAL_MODELS)}")
+    if cfg.minimal_model != "stepper" and cfg.backend != "minimal":
+        raise ValueError("--minimal-model sets the stepping motors' constants: it needs "
+                         "--backend minimal")
     arm_before, arm_after = cfg.arms()
     if cfg.video and cfg.backend != "physics":
         raise ValueError("--video renders the MuJoCo model: it needs --backend physics")
@@ -109,8 +123,10 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         flag = "--new-goal" if cfg.case == "goal" else "--new-orbit"
         raise ValueError(f"{flag}: {err}") from None
     task_before, task_after = make(arm_before), make(arm_after)
+    minimal_model = MINIMAL_MODELS[cfg.minimal_model]
     record = run_record("arm_environment_change", cfg, preset, qd, cfg.seed,
-                        arm_before=arm_before, arm_after=arm_after, physics=physics)
+                        arm_before=arm_before, arm_after=arm_after, physics=physics,
+                        minimal_model=minimal_model.describe())
     return Run.with_change(
         before=task_before, after=task_after, generations_before=cfg.generations_before,
         n_generations=cfg.n_generations, out=out, record=record, qdsega=qd, ga=preset.ga,
@@ -165,12 +181,20 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=seed_int, default=0, help="0 to 2^63-1 (default 0)")
     p.add_argument("--out", type=out_dir, required=True, help="run directory (must be new, "
                    "or an unfinished run with --resume)")
-    p.add_argument("--generations-before", type=generations_before_int, default=30,
+    default = ArmExperimentConfig(case="goal")
+    p.add_argument("--generations-before", type=generations_before_int,
+                   default=default.generations_before,
                    help=f"1 to {MAX_GENERATIONS} (default 30)")
-    p.add_argument("--generations-after", type=generations_after_int, default=20,
+    p.add_argument("--generations-after", type=generations_after_int,
+                   default=default.generations_after,
                    help=f"0 to {MAX_GENERATIONS} (default 20)")
-    p.add_argument("--trials", type=trials_int, default=1000,
-                   help=f"trials per generation, 1 to {MAX_TRIALS} (default 1000)")
+    p.add_argument("--trials", type=trials_int, default=None,
+                   help=f"trials per generation, 1 to {MAX_TRIALS} (default: the preset's, "
+                        f"{PRESETS[DEFAULT_PRESET].qdsega.trials_per_generation} in the "
+                        "paper's)")
+    p.add_argument("--minimal-model", choices=tuple(MINIMAL_MODELS), default="stepper",
+                   help="the minimal backend's constants: " + "; ".join(
+                       f"{k}: {v.source}" for k, v in MINIMAL_MODELS.items()))
     p.add_argument("--new-goal", type=float_tuple(2, "--new-goal"), metavar="X,Y",
                    help=f"goal after the change, --case goal only (default {DEFAULT_NEW_GOAL})")
     p.add_argument("--new-orbit", type=float_tuple(3, "--new-orbit"), metavar="CX,CY,R",
@@ -197,7 +221,8 @@ def config_from_args(args: argparse.Namespace) -> ArmExperimentConfig:
         case=args.case, seed=args.seed, backend=args.backend,
         generations_before=args.generations_before, generations_after=args.generations_after,
         trials=args.trials, new_goal=args.new_goal or DEFAULT_NEW_GOAL,
-        new_orbit=args.new_orbit or DEFAULT_NEW_ORBIT, preset=args.preset, video=args.video)
+        new_orbit=args.new_orbit or DEFAULT_NEW_ORBIT, preset=args.preset,
+        minimal_model=args.minimal_model, video=args.video)
 
 
 def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int:
@@ -214,7 +239,9 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
         if cfg.backend == "physics":
             sections["physics"] = run.task_for(1).backend.config
         print_configuration(f"arm experiment, case {cfg.case}, preset {cfg.preset}, seed "
-                            f"{cfg.seed}, out {args.out}", PRESETS[cfg.preset].reasons, sections)
+                            f"{cfg.seed}, minimal model {cfg.minimal_model}, out {args.out}",
+                            {**PRESETS[cfg.preset].reasons,
+                             **MINIMAL_MODELS[cfg.minimal_model].reasons("arm")}, sections)
 
     def format_row(row: dict) -> str:
         return (f"gain {float(row['gain']):+.3f}, actions {row['n_actions']}, success "

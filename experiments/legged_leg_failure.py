@@ -35,6 +35,7 @@ from qdsega.cli import (
 from qdsega.runner import Run, RunDirError
 from qdsega.tasks.legged.config import (
     DEFAULT_PRESET,
+    MINIMAL_MODELS,
     PRESETS,
     LeggedPhysicsConfig,
     parse_legs,
@@ -53,9 +54,10 @@ class LeggedExperimentConfig:
     backend: Literal["minimal", "physics"] = "minimal"
     generations_before: int = 100  # paper: 100 reproductions with the normal robot
     generations_after: int = 100  # paper: another 100 after the failure
-    trials: int = 10_000  # paper: 10000 trials per learning dynamics
+    trials: int | None = None  # None: the preset's (paper: 10000 per learning dynamics)
     broken_legs: tuple[int, ...] = DEFAULT_BROKEN_LEGS
     preset: str = DEFAULT_PRESET
+    minimal_model: str = "svinin"  # the minimal backend's constants (MINIMAL_MODELS)
     video: bool = False  # render the greedy gaits before the failure and at the end
 
     @property
@@ -73,10 +75,19 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
     if cfg.preset not in PRESETS:
         raise ValueError(f"unknown preset {cfg.preset!r}; known: {', '.join(PRESETS)}")
     preset = PRESETS[cfg.preset]
-    qd = dataclasses.replace(preset.qdsega, trials_per_generation=cfg.trials)
+    qd = preset.qdsega if cfg.trials is None else dataclasses.replace(
+        preset.qdsega, trials_per_generation=cfg.trials)
     if cfg.video and cfg.backend != "physics":
         raise ValueError("--video renders the MuJoCo model: it needs --backend physics")
-    probe = LeggedTask.minimal(preset.legged, cfg.broken_legs,
+    if cfg.minimal_model not in MINIMAL_MODELS:
+        raise ValueError(f"unknown minimal model {cfg.minimal_model!r}; known: "
+                         f"{', '.join(MINIMAL_MODELS)}")
+    if cfg.minimal_model != "svinin" and cfg.backend != "minimal":
+        raise ValueError("--minimal-model sets the minimal model's constants: it needs "
+                         "--backend minimal")
+    minimal_model = MINIMAL_MODELS[cfg.minimal_model]
+    legged = minimal_model.apply(preset.legged)
+    probe = LeggedTask.minimal(legged, cfg.broken_legs,
                                evaluation_steps=qd.max_steps_per_trial)
     if min(probe.working_per_side) == 0:
         raise ValueError(f"--broken-legs {','.join(map(str, cfg.broken_legs))} leaves a side "
@@ -86,15 +97,16 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
         physics = LeggedPhysicsConfig()
 
         def make(legs):
-            return LeggedTask.physics(preset.legged, legs, physics,
+            return LeggedTask.physics(legged, legs, physics,
                                       evaluation_steps=qd.max_steps_per_trial)
     else:
         def make(legs):
-            return LeggedTask.minimal(preset.legged, legs,
+            return LeggedTask.minimal(legged, legs,
                                       evaluation_steps=qd.max_steps_per_trial)
     intact, broken = make(()), make(cfg.broken_legs)
     record = run_record(
-        "legged_leg_failure", cfg, preset, qd, cfg.seed, legged=preset.legged, physics=physics,
+        "legged_leg_failure", cfg, preset, qd, cfg.seed, legged=legged, physics=physics,
+        minimal_model=minimal_model.describe(),
         optimal_distance_per_step={"intact": intact.optimal_distance_per_step(),
                                    "broken": broken.optimal_distance_per_step()},
         reference={"intact": intact.describe(), "broken": broken.describe()})
@@ -174,13 +186,22 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=seed_int, default=0, help="0 to 2^63-1 (default 0)")
     p.add_argument("--out", type=out_dir, required=True, help="run directory (must be new, "
                    "or an unfinished run with --resume)")
-    p.add_argument("--generations-before", type=generations_before_int, default=100,
-                   help=f"1 to {MAX_GENERATIONS} (default 100)")
-    p.add_argument("--generations-after", type=generations_after_int, default=100,
-                   help=f"0 to {MAX_GENERATIONS} (default 100)")
-    p.add_argument("--trials", type=trials_int, default=10_000,
-                   help=f"trials per generation, 1 to {MAX_TRIALS} (default 10000)")
-    p.add_argument("--broken-legs", type=broken_legs_arg, default="1,3", metavar="LEGS",
+    default = LeggedExperimentConfig()
+    p.add_argument("--generations-before", type=generations_before_int,
+                   default=default.generations_before,
+                   help=f"1 to {MAX_GENERATIONS} (default {default.generations_before})")
+    p.add_argument("--generations-after", type=generations_after_int,
+                   default=default.generations_after,
+                   help=f"0 to {MAX_GENERATIONS} (default {default.generations_after})")
+    p.add_argument("--trials", type=trials_int, default=None,
+                   help=f"trials per generation, 1 to {MAX_TRIALS} (default: the preset's, "
+                        f"{PRESETS[DEFAULT_PRESET].qdsega.trials_per_generation} in the "
+                        "paper's)")
+    p.add_argument("--minimal-model", choices=tuple(MINIMAL_MODELS), default="svinin",
+                   help="the minimal backend's constants: " + "; ".join(
+                       f"{k}: {v.source}" for k, v in MINIMAL_MODELS.items()))
+    p.add_argument("--broken-legs", type=broken_legs_arg,
+                   default=",".join(map(str, DEFAULT_BROKEN_LEGS)), metavar="LEGS",
                    help="legs that break, comma-separated, 1-12: odd left, even right, front "
                         "to back (default 1,3); the rest must be able to stand")
     p.add_argument("--preset", choices=tuple(PRESETS), default=DEFAULT_PRESET,
@@ -200,7 +221,7 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
     cfg = LeggedExperimentConfig(
         seed=args.seed, backend=args.backend, generations_before=args.generations_before,
         generations_after=args.generations_after, trials=args.trials, broken_legs=legs,
-        preset=args.preset, video=args.video)
+        preset=args.preset, minimal_model=args.minimal_model, video=args.video)
     try:
         check_can_stand(PRESETS[cfg.preset].legged, legs)
         run = build_run(cfg, args.out)
@@ -211,8 +232,9 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
         preset = PRESETS[cfg.preset]
         print_configuration(
             f"legged experiment, broken legs {list(legs)}, preset {cfg.preset}, seed "
-            f"{cfg.seed}, out {args.out}", preset.reasons,
-            {"qdsega": run.qdsega, "ga": run.ga, "legged": preset.legged,
+            f"{cfg.seed}, minimal model {cfg.minimal_model}, out {args.out}",
+            {**preset.reasons, **MINIMAL_MODELS[cfg.minimal_model].reasons("legged")},
+            {"qdsega": run.qdsega, "ga": run.ga, "legged": run.task_for(1).config,
              **({"physics": run.task_for(1).backend.config} if cfg.backend == "physics"
                 else {})})
 

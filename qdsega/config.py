@@ -125,6 +125,25 @@ class QDSEGAConfig:
                              f"{self.fitness_states!r}")
 
 
+@dataclass(frozen=True)
+class MinimalModel:
+    """A named reading of the minimal model's open constants, with where it came from."""
+
+    name: str
+    source: str
+    constants: dict[str, float]  # the task config's fields it sets
+
+    def apply(self, config: Any) -> Any:
+        return dataclasses.replace(config, **self.constants)
+
+    def reasons(self, section: str) -> dict[str, str]:
+        """``"section.field" -> reason`` of the fields it sets, for ``format_description``."""
+        return {f"{section}.{k}": f"{self.name}: {self.source}" for k in self.constants}
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "source": self.source, "constants": self.constants}
+
+
 def to_dict(config: Any) -> dict[str, Any]:
     """A JSON-ready dict of a (possibly nested) config dataclass."""
     return dataclasses.asdict(config)

@@ -5,8 +5,8 @@ import numpy as np
 
 from experiments import arm_environment_change as exp
 from qdsega.io import read_csv, read_json
-from qdsega.sim.render import OffscreenRenderer, read_video, write_video
 from qdsega.sim.models import model_dir
+from qdsega.sim.render import OffscreenRenderer, read_video, write_video
 
 MODEL_DIR = model_dir("arm10")
 

@@ -76,3 +76,33 @@ def test_refusals(tmp_path, capsys):
             exp.main(argv)
         assert err.value.code == 2 and words in capsys.readouterr().err
         assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_the_calibrated_minimal_model_is_a_named_choice_recorded_with_its_source(tmp_path,
+                                                                                  capsys):
+    from qdsega.tasks.arm.config import MINIMAL_MODELS as ARM_MODELS
+    from qdsega.tasks.legged.config import MINIMAL_MODELS
+
+    out = tmp_path / "cal"
+    assert legged_exp.main(["--minimal-model", "calibrated", "--trials", "20",
+                            "--generations-before", "1", "--generations-after", "1", "--quiet",
+                            "--out", str(out)]) == 0
+    record = read_json(out / "config.json")
+    assert record["minimal_model"]["name"] == "calibrated"
+    assert "compare_models" in record["minimal_model"]["source"]
+    for k, v in MINIMAL_MODELS["calibrated"].constants.items():
+        assert record["legged"][k] == v
+    assert record["experiment_config"]["minimal_model"] == "calibrated"
+    arm_out = tmp_path / "arm"
+    assert arm_exp.main(["--case", "goal", "--backend", "minimal", "--minimal-model",
+                         "calibrated", "--trials", "10", "--generations-before", "1",
+                         "--generations-after", "1", "--quiet", "--out", str(arm_out)]) == 0
+    arm_record = read_json(arm_out / "config.json")
+    assert arm_record["arm_before"]["settle_time_s"] == ARM_MODELS["calibrated"].constants[
+        "settle_time_s"] > 0
+    # the physics backend has no minimal constants to calibrate
+    with pytest.raises(SystemExit) as err:
+        legged_exp.main(["--backend", "physics", "--minimal-model", "calibrated", "--out",
+                         str(tmp_path / "no")])
+    assert err.value.code == 2 and "--minimal-model" in capsys.readouterr().err
+    assert not (tmp_path / "no").exists()

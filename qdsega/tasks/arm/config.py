@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from qdsega.config import GAConfig, QDSEGAConfig, choice
+from qdsega.config import GAConfig, MinimalModel, QDSEGAConfig, choice
 
 
 @dataclass(frozen=True)
@@ -170,3 +170,16 @@ SELECTIVE = ArmPreset(
 
 PRESETS: dict[str, ArmPreset] = {p.name: p for p in (PAPER, SELECTIVE)}
 DEFAULT_PRESET = "paper"
+
+
+#: the stepping motors as the paper has them (ArmConfig's own values), and fit to the
+#: MuJoCo servos' timing
+MINIMAL_MODELS: dict[str, MinimalModel] = {m.name: m for m in (
+    MinimalModel("stepper", "ArmConfig's values: the motors stop at the target", {}),
+    MinimalModel(
+        "calibrated",
+        "python -m experiments.compare_models --robot arm --random 400 --seed 0 (no --runs): "
+        "least squares of a move's duration on its largest joint travel, 200 moves; held-out "
+        "mean duration error 0.111 -> 0.008 s",
+        {"joint_speed_deg_s": 61.2, "settle_time_s": 0.129}),
+)}

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from qdsega.config import GAConfig, QDSEGAConfig, choice
+from qdsega.config import GAConfig, MinimalModel, QDSEGAConfig, choice
 
 N_LEGS = 12
 FORWARD_DOWN, BACK_DOWN, FORWARD_UP, BACK_UP = 1, 2, 3, 4
@@ -197,3 +197,17 @@ SELECTIVE = LeggedPreset(
 
 PRESETS: dict[str, LeggedPreset] = {p.name: p for p in (PAPER, SELECTIVE)}
 DEFAULT_PRESET = "paper"
+
+
+#: the minimal model as the paper's task leaves it (LeggedConfig's own values), and fit to
+#: the MuJoCo robot's steps
+MINIMAL_MODELS: dict[str, MinimalModel] = {m.name: m for m in (
+    MinimalModel("svinin", "LeggedConfig's values (README: u the unit, v = u, c_u a foot "
+                 "stroke at F = 4, c_theta = 2 c_u / track)", {}),
+    MinimalModel(
+        "calibrated",
+        "python -m experiments.compare_models --robot legged --random 400 --seed 0 (no "
+        "--runs): least squares of (7)-(13) on the training half, 454 steps standing in "
+        "physics; held-out mean |dtheta| 0.41 -> 0.23 deg, mean |dx| 1.8 -> 1.6 mm",
+        {"u": 1.0, "v": 0.62, "c_u": 0.013274, "c_theta": 0.035441}),
+)}

@@ -76,7 +76,7 @@ def test_calibration_recovers_the_constants_the_minimal_model_generated():
     assert before["dx"]["mean"] > 1e-3  # the paper's constants are not the truth here
 
 
-def test_a_scripted_gait_transfers(physics):
+def test_a_scripted_gait_transfers(physics, tmp_path):
     """The best standing gait of the optimal family, replayed on both backends: the minimal
     model walks it at its bound, physics as its reference says, without a fall."""
     from experiments.compare_legged import transfer_rows
@@ -84,7 +84,7 @@ def test_a_scripted_gait_transfers(physics):
 
     ref = physics.reference()
     legs = np.vstack([STILL, ref["targets"]])
-    episode = {"run": type("R", (), {"name": "scripted"})(), "generation": 0,
+    episode = {"run": tmp_path / "scripted", "generation": 0,
                "backend": "script", "preset": "paper", "body": (), "legs": legs}
     rows = {r["evaluated_on"]: r for r in transfer_rows([episode], lambda body: physics,
                                                           {"minimal": CFG})}
