@@ -215,20 +215,34 @@ def bench_legged_physics(preset: str, seed: int) -> dict:
             "cold_wall_s": round(wall, 1), "target_wall_s": 1800}
 
 
+def bench_compare_models(robot: str) -> dict:
+    """One whole ``compare_models`` run (defaults, no runs) in a fresh process."""
+    work = Path(tempfile.mkdtemp(prefix="qdsega-bench-"))
+    try:
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "experiments.compare_models", "--robot", robot,
+                        "--quiet", "--out", str(work / "cmp")], check=True)
+        wall = time.perf_counter() - start
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return {"benchmark": f"compare_models --robot {robot} (defaults)",
+            "cold_wall_s": round(wall, 1), "target_wall_s": 600}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = OneLineParser(prog="python -m experiments.benchmark", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("runs/benchmark"))
     p.add_argument("--which", default="arm,legged,physics-rates,legged-physics-rates",
                    help="comma-separated: arm, legged, physics-rates, legged-physics-rates, "
-                        "arm-physics, legged-physics (the last two run a paper-scale physics "
-                        "experiment: about 10 and 30 minutes)")
+                        "arm-physics, legged-physics (a paper-scale physics experiment: about "
+                        "10 and 30 minutes), compare-arm, compare-legged (compare_models)")
     p.add_argument("--case", choices=("goal", "orbit"), default="goal")
     p.add_argument("--preset", choices=("paper", "selective"), default="paper")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     which = [w for w in args.which.split(",") if w]
     known = ("arm", "legged", "physics-rates", "legged-physics-rates", "arm-physics",
-             "legged-physics")
+             "legged-physics", "compare-arm", "compare-legged")
     if not which or any(w not in known for w in which):
         p.error(f"--which takes {', '.join(known)}, got {args.which!r}")
     result = {"machine": {"cpus": os.cpu_count(), "processor": platform.processor()},
@@ -245,6 +259,9 @@ def main(argv: list[str] | None = None) -> int:
         result["arm_physics"] = bench_arm_physics(args.case, args.preset, args.seed)
     if "legged-physics" in which:
         result["legged_physics"] = bench_legged_physics(args.preset, args.seed)
+    for robot in ("arm", "legged"):
+        if f"compare-{robot}" in which:
+            result[f"compare_{robot}"] = bench_compare_models(robot)
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / "benchmark.json", result)
     for name, r in result.items():
