@@ -141,7 +141,7 @@ def _video_hook(out: Path):
 
     def render(generation: int, task, subset, q) -> None:
         from qdsega.sim.render import OffscreenRenderer, write_video
-        from qdsega.tasks.arm.physics import episode_frames
+        from qdsega.tasks.arm.replay import episode_frames
 
         chosen, data, _ = task.chosen_episode(subset, q)
         renderer = OffscreenRenderer(task.backend.model)
