@@ -32,7 +32,8 @@ from qdsega.cli import (
     seed_int,
     trials_int,
 )
-from qdsega.runner import Run, RunDirError
+from qdsega.rundir import RunDirError
+from qdsega.runner import Run
 from qdsega.tasks.arm.config import (
     DEFAULT_PRESET,
     MINIMAL_MODELS,

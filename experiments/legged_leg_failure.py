@@ -32,7 +32,8 @@ from qdsega.cli import (
     seed_int,
     trials_int,
 )
-from qdsega.runner import Run, RunDirError
+from qdsega.rundir import RunDirError
+from qdsega.runner import Run
 from qdsega.tasks.legged.config import (
     DEFAULT_PRESET,
     MINIMAL_MODELS,
@@ -87,11 +88,7 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
                          "--backend minimal")
     minimal_model = MINIMAL_MODELS[cfg.minimal_model]
     legged = minimal_model.apply(preset.legged)
-    probe = LeggedTask.minimal(legged, cfg.broken_legs,
-                               evaluation_steps=qd.max_steps_per_trial)
-    if min(probe.working_per_side) == 0:
-        raise ValueError(f"--broken-legs {','.join(map(str, cfg.broken_legs))} leaves a side "
-                         "without a working leg: the robot cannot stand")
+    check_can_stand(legged, cfg.broken_legs)  # a side without a leg, or no standing stance
     physics = None
     if cfg.backend == "physics":
         physics = LeggedPhysicsConfig()
@@ -223,7 +220,6 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
         generations_after=args.generations_after, trials=args.trials, broken_legs=legs,
         preset=args.preset, minimal_model=args.minimal_model, video=args.video)
     try:
-        check_can_stand(PRESETS[cfg.preset].legged, legs)
         run = build_run(cfg, args.out)
         run.check(resume=args.resume)
     except ValueError as err:  # RunDirError included

@@ -34,7 +34,7 @@ from qdsega.cli import (
     trials_int,
 )
 from qdsega.io import read_csv, read_json, write_csv
-from qdsega.runner import CONFIG, SUMMARY, RunDirError, check_writable
+from qdsega.rundir import CONFIG, SUMMARY, RunDirError, check_writable
 from qdsega.tasks.arm.config import PRESETS as ARM_PRESETS
 from qdsega.tasks.legged.config import PRESETS as LEGGED_PRESETS
 from qdsega.tasks.legged.task import leg_transition_counts

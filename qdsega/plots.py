@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from qdsega.io import read_csv, read_json  # noqa: E402
-from qdsega.runner import METRICS  # noqa: E402
+from qdsega.rundir import METRICS  # noqa: E402
 
 
 def load_metrics(run_dir: Path) -> list[dict[str, str]]:

@@ -20,12 +20,8 @@ before anything is written.
 
 from __future__ import annotations
 
-import fcntl
-import hashlib
 import json
-import os
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -39,146 +35,20 @@ from qdsega.config import GAConfig, QDSEGAConfig
 from qdsega.ga import initial_population, reproduce
 from qdsega.io import read_csv, read_json, read_npz, write_csv, write_json, write_npz
 from qdsega.policy import policy_path, save_policy
+from qdsega.rundir import (
+    CHECKPOINT,
+    CONFIG,
+    EPISODES,
+    METRICS,
+    SUMMARY,
+    RunDirError,
+    RunLock,
+    check_out_dir,
+    config_digest,
+    why,
+)
 from qdsega.tasks.base import Task
 from qdsega.upper_agent import Memory, learn_generation
-
-CHECKPOINT = "checkpoint.npz"
-METRICS = "metrics.csv"
-CONFIG = "config.json"
-SUMMARY = "summary.json"
-LOCK = "run.lock"
-EPISODES = "episodes"
-#: what a run directory may hold and still count as empty: the lock, and a config.json that
-#: a process killed at its very start was writing
-_NOT_A_RUN_YET = {LOCK, CONFIG + ".tmp"}
-
-
-class RunDirError(ValueError):
-    """The output directory cannot be used as asked (finished, foreign, or not resumable)."""
-
-
-def config_digest(record: dict[str, Any]) -> str:
-    """A stable digest of the run's configuration (package versions excluded)."""
-    core = {k: v for k, v in record.items() if k != "versions"}
-    return hashlib.sha256(json.dumps(core, sort_keys=True).encode()).hexdigest()[:16]
-
-
-def _why(err: BaseException) -> str:
-    """``BadZipFile: File is not a zip file``: an exception in a few words, one line."""
-    text = str(err).strip().splitlines()
-    return type(err).__name__ + (f": {text[0][:100]}" if text else "")
-
-
-def check_out_dir(out: Path, record: dict[str, Any], resume: bool, *,
-                  locked: bool = False) -> None:
-    """Refuse a directory that would lose or mix results, or cannot be written; leaves
-    nothing behind (the write test is a directory made and removed at once).
-
-    ``locked``: the caller holds the directory's lock (skips the test for another process).
-
-    Raises:
-        RunDirError: ``out`` is not a directory or cannot be written in; is in use by
-            another process; holds a finished run; holds an unfinished run and ``resume``
-            is not set; is a non-empty directory of something else; or holds a run of
-            another configuration or an unreadable ``config.json``.
-    """
-    out = Path(out)
-    try:
-        entries = set(os.listdir(out)) if out.is_dir() else None
-        exists = out.exists()
-    except OSError as err:
-        raise RunDirError(f"--out {out}: {err.strerror or _why(err)}") from None
-    if exists and entries is None:
-        raise RunDirError(f"--out {out} exists and is not a directory")
-    if entries and not locked and _in_use(out):
-        raise RunDirError(_in_use_message(out))
-    if entries and not entries <= _NOT_A_RUN_YET:
-        if SUMMARY in entries:
-            raise RunDirError(f"--out {out} holds a finished run; choose another directory")
-        if CONFIG not in entries:
-            raise RunDirError(f"--out {out} is not empty and holds no run")
-        if not resume:
-            raise RunDirError(f"--out {out} holds an unfinished run; add --resume to continue "
-                              "it")
-        try:
-            digest = config_digest(read_json(out / CONFIG))
-        except Exception as err:  # whatever is wrong, the file is unusable
-            raise RunDirError(f"{out / CONFIG} is damaged ({_why(err)}): the run cannot be "
-                              "resumed; choose a new --out") from None
-        if digest != config_digest(record):
-            raise RunDirError(f"--out {out} holds a run of another configuration; cannot "
-                              "resume")
-    check_writable(out)
-
-
-def check_writable(out: Path) -> None:
-    """Make and remove a directory in ``out`` (or its nearest existing ancestor)."""
-    where = Path(os.path.abspath(out))
-    try:
-        while not where.exists():
-            where = where.parent
-    except OSError as err:  # e.g. a name too long
-        raise RunDirError(f"--out {out}: {err.strerror or _why(err)}") from None
-    if not where.is_dir():
-        raise RunDirError(f"--out {out}: {where} is not a directory")
-    try:
-        os.rmdir(tempfile.mkdtemp(prefix=".qdsega-write-test-", dir=where))
-    except OSError as err:
-        raise RunDirError(f"--out {out}: cannot write in {where} ({err.strerror})") from None
-
-
-def _in_use(out: Path) -> bool:
-    """Whether another process holds ``out``'s lock (tested without keeping it)."""
-    try:
-        fd = os.open(out / LOCK, os.O_RDONLY)
-    except FileNotFoundError:
-        return False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        return False
-    except BlockingIOError:
-        return True
-    finally:
-        os.close(fd)  # releases the shared lock if it was taken
-
-
-def _in_use_message(out: Path) -> str:
-    try:
-        pid = (Path(out) / LOCK).read_text().strip() or "?"
-    except OSError:
-        pid = "?"
-    return (f"--out {out} is in use by another process (pid {pid}); wait for it to end or "
-            "choose another directory")
-
-
-class RunLock:
-    """An exclusive lock on a run directory (``flock`` on ``run.lock``), not waiting.
-
-    Closing the file releases it, so a killed process never leaves the directory locked.
-    The file stays: removing it would let a process that opened it before the removal and
-    one that creates it anew both hold "the" lock.
-    """
-
-    def __init__(self, out: Path) -> None:
-        self.out = Path(out)
-        self._fd: int | None = None
-
-    def __enter__(self) -> RunLock:
-        fd = os.open(self.out / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            raise RunDirError(_in_use_message(self.out)) from None
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
-        self._fd = fd
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
 
 
 @dataclass
@@ -271,7 +141,7 @@ class Run:
                 memory = Memory(ck["mem_states"], ck["mem_actions"], ck["mem_q"],
                                 ck["mem_visits"])
         except Exception as err:  # a damaged zip fails in many ways
-            raise self._damaged(path, f"is damaged ({_why(err)})") from None
+            raise self._damaged(path, f"is damaged ({why(err)})") from None
         if digest != config_digest(self.record):
             raise self._damaged(path, "belongs to a run of another configuration")
         if not 1 <= done <= self.n_generations:
@@ -297,7 +167,7 @@ class Run:
             raise self._damaged(path, f"is missing (the checkpoint is at generation {done})"
                                 ) from None
         except Exception as err:
-            raise self._damaged(path, f"is damaged ({_why(err)})") from None
+            raise self._damaged(path, f"is damaged ({why(err)})") from None
         if generations != list(range(1, done + 1)):
             raise self._damaged(path, f"holds {len(rows)} of the {done} generations the "
                                 "checkpoint has done")
@@ -330,7 +200,7 @@ class Run:
         try:
             self.out.mkdir(parents=True, exist_ok=True)
         except OSError as err:
-            raise RunDirError(f"--out {self.out}: {err.strerror or _why(err)}") from None
+            raise RunDirError(f"--out {self.out}: {err.strerror or why(err)}") from None
         with RunLock(self.out):
             check_out_dir(self.out, self.record, resume, locked=True)  # as it is now, locked
             rows, done = self._generations(resume, stop_after, quiet)

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from qdsega import cli, runner
-from qdsega.runner import LOCK, RunDirError, RunLock, check_out_dir, check_writable
+from qdsega.rundir import LOCK, RunDirError, RunLock, check_out_dir, check_writable
 
 
 def test_the_lock_refuses_a_second_holder_and_is_released_on_exit(tmp_path):
