@@ -65,7 +65,7 @@ def test_layout_block_names_every_module_and_test_folder_of_the_tree():
 
 def test_the_core_never_imports_mujoco():
     core = ("config", "ga", "subset", "qlearning", "fitness", "layered", "upper_agent",
-            "runner", "io", "geometry", "plots", "cli", "policy")
+            "runner", "rundir", "io", "geometry", "plots", "cli", "policy")
     for name in core:
         text = (ROOT / "qdsega" / f"{name}.py").read_text()
         assert not re.search(r"^\s*(import|from)\s+(mujoco|dm_control)\b", text, re.M), name
