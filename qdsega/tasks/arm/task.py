@@ -18,7 +18,7 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 from numba import njit
 
-from qdsega.layered import Outcome
+from qdsega.layered import LowerAgentReason, Outcome
 from qdsega.qlearning import Episode, LearningStats, greedy_episode
 from qdsega.subset import ClosedSubset
 from qdsega.tasks.arm.config import ArmConfig
@@ -175,6 +175,9 @@ class ArmTask(BackendTask):
             "steps_to_goal": stats.mean_steps(Outcome.GOAL),
             "collision_rate": stats.rate(Outcome.PENALTY),
             "lower_agent_penalty_rate": stats.rate(Outcome.LOWER_AGENT_PENALTY),
+            # steps whose physics failed (a non-finite state or a MuJoCo warning's reset):
+            # the lower agents answered DIVERGED; always 0 on the minimal model
+            "diverged_steps": int(stats.reason_counts[int(LowerAgentReason.DIVERGED)]),
             "greedy_success_rate": float(np.mean([e.outcome == Outcome.GOAL for e in episodes])),
             "n_actions_in_goal": int(in_goal.sum()),
         }
