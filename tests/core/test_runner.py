@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from qdsega import cli, runner
+from qdsega import cli, rundir, runner
 from qdsega.rundir import LOCK, RunDirError, RunLock, check_out_dir, check_writable
 
 
@@ -60,7 +60,7 @@ def test_unwritable_places_are_refused_and_nothing_is_left(tmp_path, monkeypatch
     def read_only(*args, **kwargs):
         raise OSError(errno.EROFS, os.strerror(errno.EROFS))
 
-    monkeypatch.setattr(runner.tempfile, "mkdtemp", read_only)
+    monkeypatch.setattr(rundir.tempfile, "mkdtemp", read_only)
     with pytest.raises(RunDirError, match="Read-only file system"):
         check_writable(tmp_path / "new")
     monkeypatch.undo()
