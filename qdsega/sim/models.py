@@ -30,7 +30,12 @@ def model_dir(robot: str) -> Path:
     """
     if robot not in ROBOTS:
         raise ValueError(f"unknown robot {robot!r}: expected one of {', '.join(ROBOTS)}")
-    folder = resources.files("qdsega.models").joinpath(robot)
+    try:
+        folder = resources.files("qdsega.models").joinpath(robot)
+    except ModuleNotFoundError:
+        # the source tree imported without installing it (a plain checkout on the path, or
+        # run from the repository after a non-editable install): its own models/ folder
+        folder = Path(__file__).resolve().parents[2] / "models" / robot
     path = Path(str(folder))
     if not (path / "scene.xml").is_file():
         raise FileNotFoundError(f"no scene.xml of {robot!r} in the installed package: {folder}")

@@ -123,3 +123,18 @@ def test_console_scripts_exit_with_the_experiments_status(tmp_path):
     bad = subprocess.run([str(_script("qdsega-arm")), "--case", "nowhere"], capture_output=True,
                          text=True, cwd=tmp_path)
     assert bad.returncode == 2 and "nowhere" in bad.stderr
+
+
+def test_a_source_tree_on_the_path_finds_its_own_models(monkeypatch):
+    """Run from the repository after a non-editable install (or with the checkout on the
+    path), ``qdsega.models`` is not importable: the tree's own models/ folder is used."""
+    from importlib import resources
+
+    from qdsega.sim import models
+
+    def missing(name):
+        raise ModuleNotFoundError(f"No module named {name!r}")
+
+    monkeypatch.setattr(resources, "files", missing)
+    folder = models.model_dir("legged12")
+    assert (folder / "scene.xml").is_file() and folder.parent.name == "models"
