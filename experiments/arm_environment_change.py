@@ -41,8 +41,7 @@ from qdsega.tasks.arm.config import (
     ArmConfig,
     ArmPhysicsConfig,
 )
-from qdsega.tasks.arm.kinematic import check_feasible
-from qdsega.tasks.arm.task import ArmTask
+from qdsega.tasks.arm.task import ArmTask, check_feasible
 
 #: The goal after the change: above and left of the orbit, outside the obstacle's sweep
 #: (0.2 .. 0.4 from the orbit's centre) and 0.64 from the old goal, so no action that ends

@@ -17,7 +17,7 @@ from experiments import legged_leg_failure as legged_exp
 from qdsega import io, plots
 from qdsega.io import read_json
 from qdsega.tasks.arm.config import ArmConfig
-from qdsega.tasks.arm.kinematic import check_feasible
+from qdsega.tasks.arm.task import check_feasible
 from qdsega.tasks.legged.config import LeggedConfig
 
 # the paper's counts times 1000 (qdsega.cli.MAX_TRIALS, MAX_GENERATIONS), written out so

@@ -72,6 +72,45 @@ def _lethal_batch(angles: np.ndarray, link_length: float, link_radius: float) ->
     return out
 
 
+def check_feasible(config: ArmConfig) -> None:
+    """Reject an environment in which the task is impossible, trivial or not physical.
+
+    The obstacle's clearances are exact: the closest approach of the orbit (a circle of
+    centres) to the straight arm (the segment [0, L] on the x-axis) and to the base.
+
+    Raises:
+        ValueError: a coordinate or radius is not finite or lies beyond ten arm lengths; the
+            goal is out of reach or holds the initial tip; the obstacle can touch the
+            initial (straight) arm or its base.
+    """
+    gx, gy = config.goal_center
+    cx, cy = config.orbit_center
+    r = config.orbit_radius
+    reach = config.arm_length
+    room = 10.0 * reach  # the scene: a few metres round an arm of 1.5 m
+    for name, values in (("goal", (gx, gy)), ("orbit", (cx, cy, r))):
+        if not all(math.isfinite(v) and abs(v) <= room for v in values):
+            raise ValueError(f"{name} {values} is not a physical size here: every coordinate "
+                             f"and radius must be finite and within {room:g} m (ten arm "
+                             "lengths) of the base")
+    if math.hypot(gx, gy) - config.goal_radius >= reach:
+        raise ValueError(f"goal ({gx}, {gy}) is out of the arm's reach ({reach:g})")
+    if math.hypot(gx - reach, gy) < config.goal_radius:
+        raise ValueError(f"goal ({gx}, {gy}) holds the initial tip: the task would be trivial")
+    # the orbit's centre lies between `near` and `far` of the segment's points, so the circle
+    # meets the segment when near <= r <= far, and misses it by near - r or r - far otherwise
+    near = math.hypot(cx - min(max(cx, 0.0), reach), cy)
+    far = max(math.hypot(cx, cy), math.hypot(cx - reach, cy))
+    gap = near - r if r < near else (r - far if r > far else 0.0)
+    clear = config.obstacle_radius + config.link_radius
+    if gap <= clear:
+        raise ValueError(f"orbit ({cx}, {cy}, {r}) brings the obstacle's centre within "
+                         f"{gap:.4g} m of the arm's initial straight pose (touching at "
+                         f"{clear:g} m)")
+    if abs(math.hypot(cx, cy) - r) <= clear + config.link_length:
+        raise ValueError(f"orbit ({cx}, {cy}, {r}) passes over the arm's base")
+
+
 class ArmBackend(Protocol):
     """How the arm's moves are carried out (see the module docstring)."""
 
@@ -95,8 +134,6 @@ class ArmTask(BackendTask):
     env_size = 1  # the obstacle's phase on its orbit [rad]
 
     def __init__(self, config: ArmConfig, backend: ArmBackend, *, evaluation_steps: int) -> None:
-        from qdsega.tasks.arm.kinematic import check_feasible
-
         check_feasible(config)
         self.config = config
         self.backend = backend

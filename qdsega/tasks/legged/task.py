@@ -110,7 +110,8 @@ class LeggedTask(BackendTask):
     name = "legged"
     env_size = 3  # x, y, theta of the body
 
-    def __init__(self, config: LeggedConfig, broken_legs: tuple[int, ...], backend: Any, *,
+    def __init__(self, config: LeggedConfig, broken_legs: tuple[int, ...],
+                 backend: LeggedBackend, *,
                  evaluation_steps: int) -> None:
         self.config = config
         self.broken_legs = tuple(sorted(set(broken_legs)))
