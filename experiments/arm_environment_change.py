@@ -18,20 +18,17 @@ from pathlib import Path
 from typing import Literal
 
 from qdsega.cli import (
-    MAX_GENERATIONS,
-    MAX_TRIALS,
     OneLineParser,
+    add_schedule_arguments,
     fail,
     float_tuple,
-    generations_after_int,
-    generations_before_int,
     out_dir,
     print_configuration,
     run_and_report,
     run_record,
     seed_int,
-    trials_int,
 )
+from qdsega.config import pick_minimal_model
 from qdsega.rundir import RunDirError
 from qdsega.runner import Run
 from qdsega.tasks.arm.config import (
@@ -91,12 +88,7 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
     preset = PRESETS[cfg.preset]
     qd = preset.qdsega if cfg.trials is None else dataclasses.replace(
         preset.qdsega, trials_per_generation=cfg.trials)
-    if cfg.minimal_model not in MINIMAL_MODELS:
-        raise ValueError(f"unknown minimal model {cfg.minimal_model!r}; known: "
-                         f"{', '.join(MINIMAL_MODELS)}")
-    if cfg.minimal_model != "stepper" and cfg.backend != "minimal":
-        raise ValueError("--minimal-model sets the stepping motors' constants: it needs "
-                         "--backend minimal")
+    minimal_model = pick_minimal_model(MINIMAL_MODELS, cfg.minimal_model, backend=cfg.backend)
     arm_before, arm_after = cfg.arms()
     if cfg.video and cfg.backend != "physics":
         raise ValueError("--video renders the MuJoCo model: it needs --backend physics")
@@ -123,7 +115,6 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         flag = "--new-goal" if cfg.case == "goal" else "--new-orbit"
         raise ValueError(f"{flag}: {err}") from None
     task_before, task_after = make(arm_before), make(arm_after)
-    minimal_model = MINIMAL_MODELS[cfg.minimal_model]
     record = run_record("arm_environment_change", cfg, preset, qd, cfg.seed,
                         arm_before=arm_before, arm_after=arm_after, physics=physics,
                         minimal_model=minimal_model.describe())
@@ -181,20 +172,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=seed_int, default=0, help="0 to 2^63-1 (default 0)")
     p.add_argument("--out", type=out_dir, required=True, help="run directory (must be new, "
                    "or an unfinished run with --resume)")
-    default = ArmExperimentConfig(case="goal")
-    p.add_argument("--generations-before", type=generations_before_int,
-                   default=default.generations_before,
-                   help=f"1 to {MAX_GENERATIONS} (default 30)")
-    p.add_argument("--generations-after", type=generations_after_int,
-                   default=default.generations_after,
-                   help=f"0 to {MAX_GENERATIONS} (default 20)")
-    p.add_argument("--trials", type=trials_int, default=None,
-                   help=f"trials per generation, 1 to {MAX_TRIALS} (default: the preset's, "
-                        f"{PRESETS[DEFAULT_PRESET].qdsega.trials_per_generation} in the "
-                        "paper's)")
-    p.add_argument("--minimal-model", choices=tuple(MINIMAL_MODELS), default="stepper",
-                   help="the minimal backend's constants: " + "; ".join(
-                       f"{k}: {v.source}" for k, v in MINIMAL_MODELS.items()))
+    add_schedule_arguments(p, ArmExperimentConfig(case="goal"),
+                           preset_trials=PRESETS[DEFAULT_PRESET].qdsega.trials_per_generation,
+                           minimal_models=MINIMAL_MODELS, minimal_default="stepper")
     p.add_argument("--new-goal", type=float_tuple(2, "--new-goal"), metavar="X,Y",
                    help=f"goal after the change, --case goal only (default {DEFAULT_NEW_GOAL})")
     p.add_argument("--new-orbit", type=float_tuple(3, "--new-orbit"), metavar="CX,CY,R",

@@ -19,19 +19,16 @@ from pathlib import Path
 from typing import Literal
 
 from qdsega.cli import (
-    MAX_GENERATIONS,
-    MAX_TRIALS,
     OneLineParser,
+    add_schedule_arguments,
     fail,
-    generations_after_int,
-    generations_before_int,
     out_dir,
     print_configuration,
     run_and_report,
     run_record,
     seed_int,
-    trials_int,
 )
+from qdsega.config import pick_minimal_model
 from qdsega.rundir import RunDirError
 from qdsega.runner import Run
 from qdsega.tasks.legged.config import (
@@ -80,13 +77,7 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
         preset.qdsega, trials_per_generation=cfg.trials)
     if cfg.video and cfg.backend != "physics":
         raise ValueError("--video renders the MuJoCo model: it needs --backend physics")
-    if cfg.minimal_model not in MINIMAL_MODELS:
-        raise ValueError(f"unknown minimal model {cfg.minimal_model!r}; known: "
-                         f"{', '.join(MINIMAL_MODELS)}")
-    if cfg.minimal_model != "svinin" and cfg.backend != "minimal":
-        raise ValueError("--minimal-model sets the minimal model's constants: it needs "
-                         "--backend minimal")
-    minimal_model = MINIMAL_MODELS[cfg.minimal_model]
+    minimal_model = pick_minimal_model(MINIMAL_MODELS, cfg.minimal_model, backend=cfg.backend)
     legged = minimal_model.apply(preset.legged)
     check_can_stand(legged, cfg.broken_legs)  # a side without a leg, or no standing stance
     physics = None
@@ -183,20 +174,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=seed_int, default=0, help="0 to 2^63-1 (default 0)")
     p.add_argument("--out", type=out_dir, required=True, help="run directory (must be new, "
                    "or an unfinished run with --resume)")
-    default = LeggedExperimentConfig()
-    p.add_argument("--generations-before", type=generations_before_int,
-                   default=default.generations_before,
-                   help=f"1 to {MAX_GENERATIONS} (default {default.generations_before})")
-    p.add_argument("--generations-after", type=generations_after_int,
-                   default=default.generations_after,
-                   help=f"0 to {MAX_GENERATIONS} (default {default.generations_after})")
-    p.add_argument("--trials", type=trials_int, default=None,
-                   help=f"trials per generation, 1 to {MAX_TRIALS} (default: the preset's, "
-                        f"{PRESETS[DEFAULT_PRESET].qdsega.trials_per_generation} in the "
-                        "paper's)")
-    p.add_argument("--minimal-model", choices=tuple(MINIMAL_MODELS), default="svinin",
-                   help="the minimal backend's constants: " + "; ".join(
-                       f"{k}: {v.source}" for k, v in MINIMAL_MODELS.items()))
+    add_schedule_arguments(p, LeggedExperimentConfig(),
+                           preset_trials=PRESETS[DEFAULT_PRESET].qdsega.trials_per_generation,
+                           minimal_models=MINIMAL_MODELS, minimal_default="svinin")
     p.add_argument("--broken-legs", type=broken_legs_arg,
                    default=",".join(map(str, DEFAULT_BROKEN_LEGS)), metavar="LEGS",
                    help="legs that break, comma-separated, 1-12: odd left, even right, front "

@@ -114,6 +114,25 @@ generations_before_int = bounded_int(1, MAX_GENERATIONS)
 generations_after_int = bounded_int(0, MAX_GENERATIONS)
 
 
+def add_schedule_arguments(p: argparse.ArgumentParser, default: Any, *, preset_trials: int,
+                           minimal_models: dict[str, Any], minimal_default: str) -> None:
+    """``--generations-before``, ``--generations-after``, ``--trials`` and ``--minimal-model``
+    of an experiment, their defaults from its config dataclass ``default`` (``--trials``:
+    the preset's, ``preset_trials`` in the default preset)."""
+    p.add_argument("--generations-before", type=generations_before_int,
+                   default=default.generations_before,
+                   help=f"1 to {MAX_GENERATIONS} (default {default.generations_before})")
+    p.add_argument("--generations-after", type=generations_after_int,
+                   default=default.generations_after,
+                   help=f"0 to {MAX_GENERATIONS} (default {default.generations_after})")
+    p.add_argument("--trials", type=trials_int, default=None,
+                   help=f"trials per generation, 1 to {MAX_TRIALS} (default: the preset's, "
+                        f"{preset_trials} in the default preset)")
+    p.add_argument("--minimal-model", choices=tuple(minimal_models), default=minimal_default,
+                   help="the minimal backend's constants: " + "; ".join(
+                       f"{k}: {v.source}" for k, v in minimal_models.items()))
+
+
 def out_dir(text: str) -> Path:
     """An argparse type: a run directory; the empty string is refused (it would mean '.')."""
     if not text.strip():

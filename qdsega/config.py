@@ -144,6 +144,22 @@ class MinimalModel:
         return {"name": self.name, "source": self.source, "constants": self.constants}
 
 
+def pick_minimal_model(models: dict[str, MinimalModel], name: str, *, backend: str
+                       ) -> MinimalModel:
+    """The named minimal model; the first of ``models`` is the paper's reading, and any
+    other only makes sense on the minimal backend.
+
+    Raises:
+        ValueError: an unknown name, or a calibrated model asked of the physics backend.
+    """
+    if name not in models:
+        raise ValueError(f"unknown minimal model {name!r}; known: {', '.join(models)}")
+    if name != next(iter(models)) and backend != "minimal":
+        raise ValueError("--minimal-model sets the minimal model's constants: it needs "
+                         "--backend minimal")
+    return models[name]
+
+
 def to_dict(config: Any) -> dict[str, Any]:
     """A JSON-ready dict of a (possibly nested) config dataclass."""
     return dataclasses.asdict(config)
