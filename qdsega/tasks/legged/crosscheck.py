@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from qdsega.geometry import hull_margin
+from qdsega.sim.cache import transition_key
 from qdsega.tasks.legged.config import N_LEGS, LeggedConfig
 from qdsega.tasks.legged.gait import balanced_gaits
 from qdsega.tasks.legged.minimal import side_forces, support_stable
@@ -77,10 +78,9 @@ def minimal_step(config: LeggedConfig, broken_legs: tuple[int, ...], before: np.
                  after: np.ndarray) -> dict[str, float]:
     """The minimal model's answer for one step, in the body frame at its start."""
     broken = broken_mask(broken_legs)
-    _, foot_y, side = foot_positions(config)
+    hip_x, foot_y, side = foot_positions(config)
     f_l, f_r = side_forces(np.asarray(before), np.asarray(after), side, broken, config.u,
                            config.v)
-    hip_x, _, _ = foot_positions(config)
     forward = (after == 1) | (after == 3)
     down = ((after == 1) | (after == 2)) & ~broken
     foot_x = hip_x + np.where(forward, config.swing, -config.swing)
@@ -98,7 +98,7 @@ def physics_steps(physics: Any, pairs: list[Pair]) -> list[dict[str, Any]]:
     after = np.array([a for _, _, a, _ in pairs])
     physics.rest(list(before))
     initial = np.stack([physics.rest_state(b) for b in before])
-    fell = [physics.stances[_key(b)][1] for b in before]
+    fell = [physics.stances[transition_key(b)][1] for b in before]
     out = []
     for init, res, stance_fell in zip(initial, sim.simulate(initial, before, after), fell,
                                       strict=True):
@@ -109,12 +109,6 @@ def physics_steps(physics: Any, pairs: list[Pair]) -> list[dict[str, Any]]:
                     "fall_s": res.fall_time, "fall_kind": TUMBLE_KINDS[res.fall_kind],
                     "duration_s": res.duration, "stance_fell": int(stance_fell)})
     return out
-
-
-def _key(states: np.ndarray) -> bytes:
-    from qdsega.sim.cache import transition_key
-
-    return transition_key(states)
 
 
 def transition_rows(config: LeggedConfig, pairs: list[Pair], physics_for: Any

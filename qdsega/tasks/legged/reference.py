@@ -11,15 +11,14 @@ from qdsega.layered import LowerAgentReason
 from qdsega.sim.rollout import STATE_SPEC
 from qdsega.tasks.legged.physics import LeggedPhysics
 from qdsega.tasks.legged.simulator import body_delta, torso_pose
-from qdsega.tasks.legged.task import broken_mask
+from qdsega.tasks.legged.task import broken_mask, keep_broken
 
 
 def reached(physics: LeggedPhysics, leg_states: np.ndarray) -> np.ndarray:
     """Desired leg states ``(n, 12)`` (1-4) as the body realises them: broken legs keep
     the initial state (``LeggedTask.reach``)."""
-    out = np.array(leg_states, dtype=np.int64, copy=True)
-    out[:, broken_mask(physics.broken_legs)] = physics.legged.initial_leg_state
-    return out
+    return keep_broken(leg_states, broken_mask(physics.broken_legs),
+                       physics.legged.initial_leg_state)
 
 
 def initial_stance(physics: LeggedPhysics) -> np.ndarray:

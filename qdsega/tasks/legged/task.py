@@ -159,9 +159,7 @@ class LeggedTask(BackendTask):
         return np.zeros(np.atleast_2d(genes).shape[0], dtype=bool)  # no lethal leg states
 
     def reach(self, actions: np.ndarray) -> np.ndarray:
-        out = np.array(actions, dtype=np.int64, copy=True)
-        out[:, self.broken] = self.initial_state[self.broken]  # broken legs do not move
-        return out
+        return keep_broken(actions, self.broken, self.initial_state)
 
     def exterior_kernels(self) -> tuple:
         return reset_pose, observe_bearing
@@ -200,6 +198,14 @@ class LeggedTask(BackendTask):
             "optimal_distance_per_step": self.optimal_distance_per_step(),
             "evaluation_steps": self.evaluation_steps,
         }
+
+
+def keep_broken(states: np.ndarray, broken: np.ndarray, initial: np.ndarray | int) -> np.ndarray:
+    """Desired leg states ``(n, 12)`` as the body realises them: broken legs do not move,
+    they keep the initial state (``initial``, in the same numbering as ``states``)."""
+    out = np.array(states, dtype=np.int64, copy=True)
+    out[:, broken] = np.asarray(initial)[broken] if np.ndim(initial) else initial
+    return out
 
 
 def broken_mask(broken_legs: tuple[int, ...]) -> np.ndarray:
