@@ -61,30 +61,59 @@ def test_verdict_reached_diverged_saturated_timeout():
     assert not saturated(np.array([0.0, -3.9]), np.array([1]), np.array([4.0]), 0.99)
 
 
-def test_staged_runs_late_transitions_on_to_their_own_timeout():
+def test_staged_stops_each_transition_once_done_and_runs_late_ones_to_their_timeout():
     model = mujoco.MjModel.from_xml_string(PENDULUM)
-    batch = BatchRollout(model, nthread=2)
+    batch = BatchRollout(model, nthread=2, chunk_steps=4)
     data = mujoco.MjData(model)
     initial = np.stack([batch.state(data)] * 3)
-    # three setpoints: 0 (already there), 0.5 rad (reached), 3 rad (far: late)
     control = np.zeros((3, 60, 1))
     control[1], control[2] = 0.5, 3.0
     first, total = np.array([10, 10, 10]), np.array([60, 60, 40])
     asked = []
 
-    def arrived(i, states):
-        asked.append(i)
-        return bool(np.any(np.abs(states[:, 1] - control[i, 0, 0]) < 0.05))
+    def done(i, states, sensordata):  # 0: at once; 1: from 13 rows on; 2: never (late)
+        asked.append((i, len(states)))
+        assert len(sensordata) == len(states)
+        return i == 0 or (i == 1 and len(states) >= 13)
 
-    runs = batch.staged(initial, control, first_steps=first, total_steps=total, arrived=arrived)
-    assert sorted(asked) == [0, 1, 2]
-    assert [len(st) for st, _ in runs] == [10, 60, 40]  # 1 had not arrived in 10 steps either
-    assert batch.mj_steps == 3 * 10 + 2 * 50
+    runs = batch.staged(initial, control, first_steps=first, total_steps=total, done=done)
+    # done is asked after each chunk; a chunk never crosses the first stage's end
+    assert [n for i, n in asked if i == 0] == [4]
+    assert [n for i, n in asked if i == 1] == [4, 8, 10, 14]
+    assert [n for i, n in asked if i == 2] == [4, 8, 10, 14, 18, 22, 26, 30, 34, 38, 40]
+    assert [len(st) for st, _ in runs] == [4, 14, 40]
+    assert batch.mj_steps == sum(len(st) for st, _ in runs)
     times = runs[2][0][:, 0]
     np.testing.assert_allclose(np.diff(times), model.opt.timestep)  # one continuous run
-    # the second stage continues the first: the same as one rollout within solver tolerance
-    whole, _ = batch.run(initial[2:], control[2:, :40])
-    np.testing.assert_allclose(runs[2][0], whole[0], atol=1e-9)
+    # within the first stage the chunks are one rollout, bit for bit (the warm start goes
+    # on); the second stage restarts from the first's last state without it
+    whole, whole_sensors = batch.run(initial[2:], control[2:, :10])
+    np.testing.assert_array_equal(runs[2][0][:10], whole[0])
+    np.testing.assert_array_equal(runs[2][1][:10], whole_sensors[0])
+    rest, _ = batch.run(runs[2][0][9][None], control[2:, 10:40])
+    np.testing.assert_array_equal(runs[2][0][10:], rest[0])
+
+
+def test_staged_results_do_not_depend_on_threads_batch_or_chunks():
+    model = mujoco.MjModel.from_xml_string(PENDULUM)
+    data = mujoco.MjData(model)
+    control = np.linspace(0.1, 2.0, 5)[:, None, None] * np.ones((5, 50, 1))
+    steps = dict(first_steps=np.full(5, 20), total_steps=np.full(5, 50),
+                 done=lambda i, st, sd: bool(abs(st[-1, 1] - control[i, 0, 0]) < 0.01))
+    one = BatchRollout(model, nthread=1, chunk_steps=3)
+    initial = np.stack([one.state(data)] * 5)
+    alone = [one.staged(initial[i:i + 1], control[i:i + 1], first_steps=steps["first_steps"][:1],
+                        total_steps=steps["total_steps"][:1],
+                        done=lambda _, st, sd, i=i: steps["done"](i, st, sd))[0]
+             for i in range(5)]
+    together = BatchRollout(model, nthread=2, chunk_steps=3).staged(initial, control, **steps)
+    coarse = BatchRollout(model, nthread=2, chunk_steps=50).staged(initial, control, **steps)
+    for (a, sa), (b, sb), (c, sc) in zip(alone, together, coarse, strict=True):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(sa, sb)
+        # a coarser check runs on to its chunk's end (or the first stage's), same rows
+        np.testing.assert_array_equal(c[:len(a)], a)
+        np.testing.assert_array_equal(sc[:len(a)], sa)
 
 
 def test_both_robots_answer_a_physics_failure_as_diverged_and_count_it():
@@ -113,6 +142,8 @@ def test_both_robots_answer_a_physics_failure_as_diverged_and_count_it():
     assert step.reason == LowerAgentReason.DIVERGED and sim.batch.failures == 1
 
 
-def test_nthread_is_checked():
+def test_nthread_and_chunk_are_checked():
     with pytest.raises(ValueError, match="nthread"):
         BatchRollout(mujoco.MjModel.from_xml_string(PENDULUM), nthread=0)
+    with pytest.raises(ValueError, match="chunk_steps"):
+        BatchRollout(mujoco.MjModel.from_xml_string(PENDULUM), nthread=1, chunk_steps=0)

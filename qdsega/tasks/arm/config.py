@@ -102,7 +102,10 @@ class ArmPhysicsConfig:
                                         "as saturated when it fails")
     record_every: int = choice(5, "physics steps (2 ms) between stored trajectory samples: "
                                "10 ms; the contact test interpolates between them")
-    nthread: int = choice(2, "threads of mujoco.rollout: the machine's 2 cores")
+    nthread: int = choice(2, "threads a batch of moves runs on: the machine's 2 cores")
+    check_every_steps: int = choice(
+        25, "physics steps (50 ms) between checks of whether a move has arrived; results "
+        "do not depend on it (tested)")
     prefetch: int = choice(
         1, "moves simulated when a trial meets a missing one: it and the state's next missing "
         "moves of the commonest actions (measured: 8 simulated 6x more moves, mostly unused)")
@@ -110,8 +113,8 @@ class ArmPhysicsConfig:
     def __post_init__(self) -> None:
         if self.tolerance_deg <= 0 or self.velocity_tolerance <= 0 or self.settle_timeout_s <= 0:
             raise ValueError("tolerances and the timeout must be > 0")
-        if self.record_every < 1 or self.nthread < 1 or self.prefetch < 1:
-            raise ValueError("record_every, nthread and prefetch must be >= 1")
+        if min(self.record_every, self.nthread, self.prefetch, self.check_every_steps) < 1:
+            raise ValueError("record_every, nthread, prefetch and check_every_steps must be >= 1")
 
 
 @dataclass(frozen=True)

@@ -120,7 +120,8 @@ class TransitionSimulator:
         self.model = model
         self.arm = arm
         self.config = config
-        self.batch = BatchRollout(model, nthread=config.nthread)
+        self.batch = BatchRollout(model, nthread=config.nthread,
+                                  chunk_steps=config.check_every_steps)
         self.joint_qpos = np.array([model.jnt_qposadr[model.joint(f"joint{k}").id]
                                     for k in range(1, arm.n_links + 1)])
         self.force_limit = model.actuator_forcerange[:, 1].copy()
@@ -146,9 +147,16 @@ class TransitionSimulator:
                 np.all(np.abs(qpos - q1) < math.radians(cfg.tolerance_deg), axis=1) & \
                 np.all(np.abs(qvel) < cfg.velocity_tolerance, axis=1)
 
+    def _done(self, states: np.ndarray, q1: np.ndarray, ramp_time: float) -> bool:
+        """Whether a move's verdict is known from its rows so far: arrived, or its physics
+        failed (no row after a failed one is healthy)."""
+        healthy = healthy_rows(states, 0.0)
+        return bool((self._arrived(states, q1, ramp_time) & healthy).any()) or not healthy[-1]
+
     def simulate(self, q0s: np.ndarray, q1s: np.ndarray) -> list[Transition]:
-        """Simulate the moves ``q0s[i] -> q1s[i]`` ``(n, n_joints)`` from rest, each to its
-        own horizons (``BatchRollout.staged``), so its result does not depend on its batch."""
+        """Simulate the moves ``q0s[i] -> q1s[i]`` ``(n, n_joints)`` from rest, each alone
+        until its verdict is known (``BatchRollout.staged``), so its result does not depend
+        on its batch."""
         cfg = self.config
         omega, dt = self.arm.joint_speed, self.batch.dt
         ramps = np.abs(q1s - q0s).max(axis=1) / omega
@@ -160,8 +168,7 @@ class TransitionSimulator:
         initial = np.stack([self.initial_state(q0) for q0 in q0s])
         runs = self.batch.staged(
             initial, control, first_steps=first, total_steps=total,
-            arrived=lambda i, st: bool((self._arrived(st, q1s[i], ramps[i])
-                                        & healthy_rows(st, 0.0)).any()))
+            done=lambda i, st, sd: self._done(st, q1s[i], ramps[i]))
         out = []
         for i, (st, sd) in enumerate(runs):
             end, reason = self.batch.verdict(

@@ -127,14 +127,19 @@ class LeggedPhysicsConfig:
     broken_fold_deg: float = choice(60.0, "a broken leg is folded up this far: out of the way")
     lower_agent_penalty: float = choice(-100.0, "a step the lower agents cannot finish ends "
                                         "the trial like a tumble")
-    nthread: int = choice(2, "threads of mujoco.rollout: the machine's 2 cores")
+    nthread: int = choice(2, "threads a batch of steps runs on: the machine's 2 cores")
+    check_every_steps: int = choice(
+        25, "physics steps (100 ms) between checks of whether a step's verdict is known: "
+        "half the learning's new steps fall, most within 80 ms; a check costs ~0.3 ms. "
+        "Results do not depend on it (tested)")
 
     def __post_init__(self) -> None:
         if min(self.lift_time_s, self.swing_time_s, self.lower_time_s) <= 0:
             raise ValueError("phase times must be > 0")
         if min(self.tolerance_deg, self.settle_timeout_s, self.rest_settle_s,
-               self.first_settle_s) <= 0 or self.nthread < 1:
-            raise ValueError("tolerances, settling times, the timeout and nthread must be > 0")
+               self.first_settle_s) <= 0 or self.nthread < 1 or self.check_every_steps < 1:
+            raise ValueError("tolerances, settling times, the timeout, nthread and "
+                             "check_every_steps must be > 0")
 
 
 @dataclass(frozen=True)

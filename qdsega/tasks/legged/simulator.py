@@ -28,12 +28,13 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from qdsega.layered import LowerAgentReason
 from qdsega.sim.models import load_mjcf
 from qdsega.sim.rollout import BatchRollout, healthy_rows, saturated
 from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
-from qdsega.tasks.legged.support import support_check
+from qdsega.tasks.legged.support import support_scan
 
 BROKEN_RGBA = (0.85, 0.15, 0.15, 1.0)
 
@@ -53,6 +54,42 @@ def scene(broken_legs: tuple[int, ...], physics: LeggedPhysicsConfig):
         for name in (f"thigh{leg}", f"shank{leg}", f"foot{leg}", f"foot{leg}_visual"):
             root.find("geom", name).rgba = list(BROKEN_RGBA)
     return root
+
+
+@njit(cache=True)
+def arrival_scan(states, start, t_prev, t_first, dt, ramp_end, qpos_col, qvel_col, goal,
+                 tolerance, velocity_tolerance, root_col, body_speed_tolerance):
+    """The rows of ``states`` (FULLPHYSICS rows of one step) from ``start`` on: the first at
+    which the step has arrived and the first unhealthy one, ``(arrived, unhealthy)``, -1 for
+    none; the scan stops at the first of the two.
+
+    Arrived: past the ramps (``t_first`` the time of the step's first row), every working
+    joint (columns ``qpos_col``, ``qvel_col``) within ``tolerance`` [rad] of ``goal`` and
+    slower than ``velocity_tolerance``, the torso (linear velocity from ``root_col``)
+    slower than ``body_speed_tolerance``. Unhealthy: not finite, or its time not after the
+    row before (``t_prev`` for the row ``start``): ``qdsega.sim.rollout.healthy_rows``.
+    """
+    for k in range(start, states.shape[0]):
+        row = states[k]
+        if not row[0] > (t_prev if k == start else states[k - 1, 0]):
+            return -1, k
+        for x in row:
+            if not np.isfinite(x):
+                return -1, k
+        if not row[0] - t_first + dt >= ramp_end - 1e-9:
+            continue
+        vx, vy, vz = row[root_col], row[root_col + 1], row[root_col + 2]
+        if not np.sqrt(vx * vx + vy * vy + vz * vz) < body_speed_tolerance:
+            continue
+        arrived = True
+        for j in range(goal.shape[0]):
+            if not (abs(row[qpos_col[j]] - goal[j]) < tolerance
+                    and abs(row[qvel_col[j]]) < velocity_tolerance):
+                arrived = False
+                break
+        if arrived:
+            return k, -1
+    return -1, -1
 
 
 def swing_angle(model: mujoco.MjModel, config: LeggedConfig) -> float:
@@ -109,7 +146,8 @@ class TransitionSimulator:
                  config: LeggedPhysicsConfig, broken: np.ndarray) -> None:
         self.model = model
         self.config = config
-        self.batch = BatchRollout(model, nthread=config.nthread)
+        self.batch = BatchRollout(model, nthread=config.nthread,
+                                  chunk_steps=config.check_every_steps)
         self.dt = self.batch.dt
         self.working = np.flatnonzero(~np.asarray(broken, dtype=bool))
         self.swing = swing_angle(model, legged)
@@ -123,6 +161,10 @@ class TransitionSimulator:
         self.joint_qvel = np.array([model.jnt_dofadr[j] for j in jnt])
         self.root_qpos = int(model.jnt_qposadr[model.joint("root").id])
         self.root_qvel = int(model.jnt_dofadr[model.joint("root").id])
+        # the same as columns of a FULLPHYSICS state row (time, qpos, qvel, ...)
+        self.qpos_col = 1 + self.joint_qpos
+        self.qvel_col = 1 + model.nq + self.joint_qvel
+        self.root_col = 1 + model.nq + self.root_qvel
 
         def adr(name):
             return int(model.sensor_adr[model.sensor(name).id])
@@ -180,13 +222,18 @@ class TransitionSimulator:
 
     def tumble(self, sensordata: np.ndarray) -> tuple[int, int]:
         """``(row, kind)`` of the first tumble in ``sensordata`` (``support_check``)."""
+        return self.tumble_scan(sensordata, 0, 0)[:2]
+
+    def tumble_scan(self, sensordata: np.ndarray, start: int, outside: int
+                    ) -> tuple[int, int, int]:
+        """``support_scan`` of the rows from ``start`` on: ``(row, kind, outside)``."""
         cfg = self.config
-        row, kind = support_check(
-            sensordata, self.force_adr, self.pos_adr, self.com_adr, self.torso_adr,
-            self.up_adr, cfg.load_threshold_n, cfg.support_margin,
+        row, kind, outside = support_scan(
+            sensordata, start, outside, self.force_adr, self.pos_adr, self.com_adr,
+            self.torso_adr, self.up_adr, cfg.load_threshold_n, cfg.support_margin,
             max(1, round(cfg.tumble_persist_s / self.dt)),
             math.cos(math.radians(cfg.max_tilt_deg)))
-        return int(row), int(kind)
+        return int(row), int(kind), int(outside)
 
     def stance(self, leg_states: np.ndarray) -> np.ndarray:
         """The robot standing in ``leg_states``, dropped from 1 mm, not yet settled."""
@@ -213,27 +260,21 @@ class TransitionSimulator:
                          for i in range(len(leg_states))])
         return state[:, -1].copy(), fell
 
-    def _arrived(self, st: np.ndarray, goal: np.ndarray, ramp_end: float) -> np.ndarray:
-        """Per row: past the ramps, every lower agent arrived and the robot at rest."""
-        cfg = self.config
-        nq = self.model.nq
-        qpos = st[:, 1:1 + nq]
-        qvel = st[:, 1 + nq:1 + nq + self.model.nv]
-        elapsed = st[:, 0] - st[0, 0] + self.dt
-        body_speed = np.linalg.norm(qvel[:, self.root_qvel:self.root_qvel + 3], axis=1)
-        with np.errstate(invalid="ignore"):
-            return (elapsed >= ramp_end - 1e-9) & \
-                np.all(np.abs(qpos[:, self.joint_qpos] - goal) < math.radians(cfg.tolerance_deg),
-                       axis=1) & \
-                np.all(np.abs(qvel[:, self.joint_qvel]) < cfg.velocity_tolerance, axis=1) & \
-                (body_speed < cfg.body_speed_tolerance)
-
     def simulate(self, initial: np.ndarray, before: np.ndarray, after: np.ndarray, *,
-                 keep_states: bool = False) -> list[Transition]:
+                 keep_states: bool = False, stop_at_tumble: bool = True) -> list[Transition]:
         """Simulate the steps ``before[i] -> after[i]`` (leg states 1-4) from ``initial[i]``,
-        each to its own horizons (``BatchRollout.staged``): its result does not depend on
-        the batch it is in."""
+        each alone until its verdict is known (``BatchRollout.staged``): its result does not
+        depend on the batch it is in.
+
+        A step ends when it has arrived (``arrival_scan``), when its physics failed, or at
+        its timeout; with ``stop_at_tumble`` also at a tumble (the trial ends there, paper
+        (17): -100): its end state is where the support rule saw the fall and its lower
+        agents' answer REACHED unless the physics failed first. Whether a step tumbles is
+        the same either way; without it the fallen robot is simulated on to the step's end
+        (videos).
+        """
         cfg = self.config
+        n = len(initial)
         ramp_end = np.array([self.schedule(b, a)[3] for b, a in zip(before, after, strict=True)])
         first = np.ceil((ramp_end + min(cfg.first_settle_s, cfg.settle_timeout_s)) / self.dt)
         first = first.astype(int) + 1
@@ -241,23 +282,47 @@ class TransitionSimulator:
         control = np.stack([self.control(b, a, int(total.max())) for b, a in
                             zip(before, after, strict=True)])
         goal = [self.joint_targets(a) for a in after]
-        runs = self.batch.staged(
-            np.asarray(initial), control, first_steps=first, total_steps=total,
-            arrived=lambda i, st: bool((self._arrived(st, goal[i], ramp_end[i])
-                                        & healthy_rows(st)).any()))
+        t_start = [float(x[0]) for x in initial]
+        tolerance = math.radians(cfg.tolerance_deg)
+        # what each step's rows have shown so far (rows checked, first arrived and first
+        # unhealthy row, the support rule's fall, its kind and its leaky count)
+        checked, arrived, unhealthy = (np.zeros(n, np.int64), np.full(n, -1), np.full(n, -1))
+        fall, kind, outside = np.full(n, -1), np.zeros(n, np.int64), np.zeros(n, np.int64)
+
+        def done(i: int, st: np.ndarray, sd: np.ndarray) -> bool:
+            # only the new rows: the earlier ones had neither arrived nor failed nor fallen
+            k0, checked[i] = checked[i], len(st)
+            arrived[i], unhealthy[i] = arrival_scan(
+                st, k0, st[k0 - 1, 0] if k0 else t_start[i], st[0, 0], self.dt, ramp_end[i],
+                self.qpos_col, self.qvel_col, goal[i], tolerance, cfg.velocity_tolerance,
+                self.root_col, cfg.body_speed_tolerance)
+            if stop_at_tumble:
+                fall[i], kind[i], outside[i] = self.tumble_scan(sd, int(k0), int(outside[i]))
+            return arrived[i] >= 0 or unhealthy[i] >= 0 or fall[i] >= 0
+
+        runs = self.batch.staged(np.asarray(initial), control, first_steps=first,
+                                 total_steps=total, done=done)
         out = []
         for i, (st, sd) in enumerate(runs):
+            reached = np.zeros(len(st), dtype=bool)
+            healthy = np.ones(len(st), dtype=bool)
+            if arrived[i] >= 0:
+                reached[arrived[i]] = True
+            if unhealthy[i] >= 0:
+                healthy[unhealthy[i]:] = False
             end, reason = self.batch.verdict(
-                self._arrived(st, goal[i], ramp_end[i]), healthy_rows(st, float(initial[i][0])),
+                reached, healthy,
                 lambda row, sd=sd: saturated(sd[row], self.torque_adr, self.torque_limit,
                                              cfg.saturation_fraction))
-            fall, kind = self.tumble(sd)
-            tumbled = 0 <= fall <= end or (fall >= 0 and reason != LowerAgentReason.REACHED)
-            start = float(initial[i][0])
+            if not stop_at_tumble:
+                fall[i], kind[i] = self.tumble(sd)
+            tumbled = 0 <= fall[i] <= end or (fall[i] >= 0 and reason != LowerAgentReason.REACHED)
+            if tumbled and stop_at_tumble and reason != LowerAgentReason.DIVERGED:
+                end, reason = int(fall[i]), LowerAgentReason.REACHED
             out.append(Transition(
                 reason=reason, tumbled=bool(tumbled), end_state=st[end].copy(),
-                duration=float(st[end, 0]) - start,
-                fall_time=float(st[fall, 0]) - start if tumbled else math.nan,
-                fall_kind=kind if tumbled else 0,
+                duration=float(st[end, 0]) - t_start[i],
+                fall_time=float(st[fall[i], 0]) - t_start[i] if tumbled else math.nan,
+                fall_kind=int(kind[i]) if tumbled else 0,
                 states=st[:end + 1].copy() if keep_states else None))
         return out

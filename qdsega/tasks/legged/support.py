@@ -37,16 +37,27 @@ def support_check(sensordata, force_adr, pos_adr, com_adr, torso_adr, up_adr, f_
     ``persist`` is in physics steps: the robot tumbles when its rows outside the polygon,
     less its rows inside since, reach it.
     """
+    row, kind, _ = support_scan(sensordata, 0, 0, force_adr, pos_adr, com_adr, torso_adr,
+                                up_adr, f_min, margin, persist, cos_tilt)
+    return row, kind
+
+
+@njit(cache=True)
+def support_scan(sensordata, start, outside, force_adr, pos_adr, com_adr, torso_adr, up_adr,
+                 f_min, margin, persist, cos_tilt):
+    """``support_check`` on the rows from ``start`` on, with ``outside`` the leaky count the
+    rows before left: ``(row, kind, outside)``, the count at the end when no tumble. Scanning
+    a trajectory piece by piece, each piece with the count the last one returned, gives the
+    answer of one scan of the whole."""
     n_feet = force_adr.shape[0]
     xs = np.empty(n_feet)
     ys = np.empty(n_feet)
-    outside = 0
-    for k in range(sensordata.shape[0]):
+    for k in range(start, sensordata.shape[0]):
         row = sensordata[k]
         if row[torso_adr] > 0.0:
-            return k, TORSO_CONTACT
+            return k, TORSO_CONTACT, outside
         if row[up_adr + 2] < cos_tilt:
-            return k, TILT
+            return k, TILT, outside
         m = 0
         for f in range(n_feet):
             if row[force_adr[f]] >= f_min:
@@ -60,5 +71,5 @@ def support_check(sensordata, force_adr, pos_adr, com_adr, torso_adr, up_adr, f_
         else:
             outside += 1
             if outside >= persist:
-                return k, COM_OUTSIDE
-    return -1, NO_TUMBLE
+                return k, COM_OUTSIDE, outside
+    return -1, NO_TUMBLE, outside

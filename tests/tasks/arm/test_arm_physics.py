@@ -198,3 +198,11 @@ def test_backend_learns_through_the_same_interface(task):
     assert gen.stats.n_trials == 30
     assert gen.stats.outcome_counts[Outcome.LOWER_AGENT_PENALTY] == 0  # free space: all reach
     assert len(task.backend.cache) > 0
+
+
+def test_physics_config_refuses_bad_values():
+    from qdsega.tasks.arm.config import ArmPhysicsConfig
+
+    for field in ("record_every", "nthread", "prefetch", "check_every_steps"):
+        with pytest.raises(ValueError, match=field):
+            ArmPhysicsConfig(**{field: 0})

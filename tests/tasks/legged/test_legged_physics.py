@@ -25,6 +25,7 @@ from qdsega.tasks.legged.support import (
     TILT,
     TORSO_CONTACT,
     support_check,
+    support_scan,
 )
 
 MODEL_DIR = model_dir("legged12")
@@ -224,6 +225,31 @@ def test_stable_stance_holds_and_one_side_lifted_tumbles(intact: LeggedPhysics) 
     assert all(reason[i] == int(LowerAgentReason.REACHED) for i in idx[:2])
 
 
+def test_a_step_stops_at_its_tumble_with_the_same_verdict(intact: LeggedPhysics) -> None:
+    """Learning only needs to know that a step tumbled (the trial ends there, (17)): it is
+    simulated up to the fall, not to its end, and says the same as the whole step does;
+    a step that stands is the same to the bit either way."""
+    sim = intact.simulator
+    left = range(1, N_LEGS + 1, 2)
+    start = stance()
+    init = intact.rest_state(start)
+    ends = np.array([stance(*left), stance(1, 2, 11, 12)])  # one side lifted; a tripod-like
+    before = sim.batch.mj_steps
+    full = sim.simulate(np.stack([init] * 2), np.stack([start] * 2), ends, stop_at_tumble=False)
+    full_steps = sim.batch.mj_steps - before
+    cut = sim.simulate(np.stack([init] * 2), np.stack([start] * 2), ends)
+    cut_steps = sim.batch.mj_steps - before - full_steps
+    assert [r.tumbled for r in full] == [r.tumbled for r in cut] == [True, False]
+    assert cut[0].fall_time == full[0].fall_time and cut[0].fall_kind == full[0].fall_kind
+    # the fallen step ends where the support rule saw the fall, the whole one later
+    assert math.isclose(cut[0].duration, cut[0].fall_time)
+    assert full[0].duration > cut[0].duration
+    assert cut[0].reason == LowerAgentReason.REACHED
+    np.testing.assert_array_equal(cut[1].end_state, full[1].end_state)
+    assert cut[1].duration == full[1].duration and cut[1].reason == full[1].reason
+    assert cut_steps < full_steps
+
+
 # -- broken legs ------------------------------------------------------------------------
 def test_broken_legs_carry_no_load_and_do_not_move(broken: LeggedPhysics) -> None:
     m = broken.model
@@ -358,6 +384,8 @@ def test_physics_config_refuses_bad_values() -> None:
         LeggedPhysicsConfig(swing_time_s=0.0)
     with pytest.raises(ValueError):
         LeggedPhysicsConfig(nthread=0)
+    with pytest.raises(ValueError, match="check_every_steps"):
+        LeggedPhysicsConfig(check_every_steps=0)
 
 
 # -- the experiment on the physics backend -----------------------------------------------
@@ -436,3 +464,28 @@ def test_episode_frames_render_headless(intact: LeggedPhysics) -> None:
         renderer.close()
     assert fps == pytest.approx(10.0) and len(frames) >= 5 and frames[0].shape == (120, 160, 3)
     assert frames[0].std() > 5  # not a blank image
+
+
+def test_support_scan_in_pieces_is_one_scan() -> None:
+    """The support rule run on a trajectory piece by piece (as a step's simulation checks
+    it after each chunk), each piece with the count the last left, answers as one scan."""
+    rng = np.random.default_rng(3)
+    fa, pa = np.arange(0, 4), np.arange(4, 16, 3)
+    ca, ta, ua = 16, 19, 20
+    rows = np.zeros((60, 23))
+    rows[:, fa] = 5.0
+    rows[:, ua + 2] = 1.0
+    rows[:, pa] = np.array([0.1, -0.1, 0.1, -0.1])
+    rows[:, pa + 1] = np.array([0.1, 0.1, -0.1, -0.1])
+    rows[:, ca] = np.where(rng.random(60) < 0.6, 0.3, 0.0)  # the COM in and out
+    args = (fa, pa, ca, ta, ua, 0.5, 0.0, 5, math.cos(math.radians(10)))
+    whole = support_scan(rows, 0, 0, *args)
+    assert whole[:2] == support_check(rows, *args)
+    assert whole[1] == COM_OUTSIDE
+    k, outside = 0, 0
+    for stop in (7, 13, 14, 30, 60):
+        row, kind, outside = support_scan(rows[:stop], k, outside, *args)
+        if row >= 0:
+            break
+        k = stop
+    assert (row, kind) == whole[:2]
