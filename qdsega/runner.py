@@ -208,8 +208,11 @@ class Run:
                 return rows
             if finish is not None:
                 finish()
-            write_json(self.out / SUMMARY, {"generations": self.n_generations,
-                                            "finished": True})
+            write_json(self.out / SUMMARY, {
+                "generations": self.n_generations, "finished": True,
+                "wall_s": round(sum(float(r.get("wall_s", 0.0)) for r in rows), 1),
+                # of the process that finished the run (a resumed run: the last one)
+                "peak_rss_mb": peak_rss_mb()})
         return rows
 
     def _generations(self, resume: bool, stop_after: int | None, quiet: bool
@@ -264,6 +267,15 @@ class Run:
             **extras, "wall_s": round(time.perf_counter() - start, 4),
         }
         return row, population, memory
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory [MB] (Linux: ``ru_maxrss`` is in KiB)."""
+    import resource
+    import sys
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return round(peak / (1024 * 1024 if sys.platform == "darwin" else 1024), 1)
 
 
 class _Progress:

@@ -25,10 +25,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import mujoco
 import numpy as np
 from mujoco import rollout
+from numba import njit
 
 from qdsega.layered import LowerAgentReason
 
@@ -55,6 +57,79 @@ def saturated(sensor_row: np.ndarray, adr: np.ndarray, limit: np.ndarray,
               fraction: float) -> bool:
     """Whether any servo force ``sensor_row[adr]`` is at ``fraction`` of its ``limit`` or more."""
     return bool(np.any(np.abs(sensor_row[adr]) >= fraction * limit))
+
+
+@njit(cache=True)
+def arrival_scan(states, start, t_prev, t_origin, t_add, t_ready, qpos_col, goal, tolerance,
+                 qvel_col, velocity_tolerance, body_col, body_speed_tolerance):
+    """The rows of one transition's ``states`` (FULLPHYSICS rows) from ``start`` on: the
+    first at which it has arrived and the first unhealthy one, ``(arrived, unhealthy)``, -1
+    for none; the scan stops at the first of the two.
+
+    Arrived: past the ramps (``(t - t_origin) + t_add >= t_ready``, the robot's own way of
+    writing it), every position column ``qpos_col`` within ``tolerance`` of ``goal`` and
+    every velocity column ``qvel_col`` slower than ``velocity_tolerance``, and, if
+    ``body_col >= 0``, the linear velocity in the three columns from there slower than
+    ``body_speed_tolerance``. Unhealthy as in ``healthy_rows`` (``t_prev``: the time of
+    the row before ``start``, or the start state's).
+    """
+    for k in range(start, states.shape[0]):
+        row = states[k]
+        if not row[0] > (t_prev if k == start else states[k - 1, 0]):
+            return -1, k
+        for x in row:
+            if not np.isfinite(x):
+                return -1, k
+        if not (row[0] - t_origin) + t_add >= t_ready:
+            continue
+        if body_col >= 0:
+            vx, vy, vz = row[body_col], row[body_col + 1], row[body_col + 2]
+            if not np.sqrt(vx * vx + vy * vy + vz * vz) < body_speed_tolerance:
+                continue
+        arrived = True
+        for j in range(qpos_col.shape[0]):
+            if not abs(row[qpos_col[j]] - goal[j]) < tolerance:
+                arrived = False
+                break
+        for j in range(qvel_col.shape[0]):
+            if not (arrived and abs(row[qvel_col[j]]) < velocity_tolerance):
+                arrived = False
+                break
+        if arrived:
+            return k, -1
+    return -1, -1
+
+
+class Progress:
+    """What the rows of a batch's transitions have shown so far: rows checked, the first
+    arrived and the first unhealthy row (-1: none yet), kept by a ``staged`` callback so
+    that each check scans only the new rows."""
+
+    def __init__(self, n: int) -> None:
+        self.checked = np.zeros(n, dtype=np.int64)
+        self.arrived = np.full(n, -1, dtype=np.int64)
+        self.unhealthy = np.full(n, -1, dtype=np.int64)
+
+    def scan(self, i: int, states: np.ndarray, t_start: float, *rule: Any) -> None:
+        """``arrival_scan`` of transition ``i``'s new rows (``t_start``: the time of its
+        start state; ``rule``: ``arrival_scan``'s arguments from ``t_origin`` on)."""
+        k0 = int(self.checked[i])
+        self.checked[i] = len(states)
+        t_prev = float(states[k0 - 1, 0]) if k0 else t_start
+        self.arrived[i], self.unhealthy[i] = arrival_scan(states, k0, t_prev, *rule)
+
+    def done(self, i: int) -> bool:
+        """Whether transition ``i`` has arrived or failed."""
+        return bool(self.arrived[i] >= 0 or self.unhealthy[i] >= 0)
+
+    def rows(self, i: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(arrived (k,), healthy (k,))`` per row, for ``BatchRollout.verdict``."""
+        arrived, healthy = np.zeros(k, dtype=bool), np.ones(k, dtype=bool)
+        if self.arrived[i] >= 0:
+            arrived[self.arrived[i]] = True
+        if self.unhealthy[i] >= 0:
+            healthy[self.unhealthy[i]:] = False
+        return arrived, healthy
 
 
 class BatchRollout:
@@ -93,7 +168,8 @@ class BatchRollout:
 
     def staged(self, initial: np.ndarray, control: np.ndarray, *, first_steps: np.ndarray,
                total_steps: np.ndarray,
-               done: Callable[[int, np.ndarray, np.ndarray], bool]
+               done: Callable[[int, np.ndarray, np.ndarray], bool],
+               first_check: np.ndarray | None = None
                ) -> list[tuple[np.ndarray, np.ndarray]]:
         """Each transition's states and sensor rows, simulated until its verdict is known.
 
@@ -113,6 +189,8 @@ class BatchRollout:
             total_steps: ``(n,)`` physics steps to its timeout.
             done: ``done(i, states, sensordata)``: whether transition ``i``'s verdict is
                 known from its rows so far ``(k, nstate)``, ``(k, nsensordata)``.
+            first_check: ``(n,)`` physics steps before which ``done`` cannot be true (its
+                first chunk runs at least that far, within the first stage); default 0.
         Returns:
             Per transition, ``(states (k_i, nstate), sensordata (k_i, nsensordata))``,
             ``k_i`` the rows up to the chunk at which it was done, or to its timeout.
@@ -123,8 +201,10 @@ class BatchRollout:
 
         def work(worker: int) -> None:
             for i in range(worker, n, len(self.datas)):
-                out[i] = self._transition(worker, initial[i], control[i], int(first_steps[i]),
-                                          int(total_steps[i]), lambda st, sd, i=i: done(i, st, sd))
+                out[i] = self._transition(
+                    worker, initial[i], control[i], int(first_steps[i]), int(total_steps[i]),
+                    0 if first_check is None else int(first_check[i]),
+                    lambda st, sd, i=i: done(i, st, sd))
                 steps[i] = len(out[i][0])
 
         workers = min(n, len(self.datas))
@@ -136,7 +216,8 @@ class BatchRollout:
         return out
 
     def _transition(self, worker: int, initial: np.ndarray, control: np.ndarray, first: int,
-                    total: int, done: Callable[[np.ndarray, np.ndarray], bool]
+                    total: int, first_check: int,
+                    done: Callable[[np.ndarray, np.ndarray], bool]
                     ) -> tuple[np.ndarray, np.ndarray]:
         """One transition on ``worker``'s data, in chunks (``staged``)."""
         model, data, roll = self.model, self.datas[worker], self._rollouts[worker]
@@ -146,7 +227,7 @@ class BatchRollout:
         warmstart = np.zeros((1, model.nv))
         k = 0
         while k < total:
-            stop = min(k + self.chunk_steps, first if k < first else total)
+            stop = min(max(k + self.chunk_steps, first_check), first if k < first else total)
             roll.rollout([model], [data], state, control[None, k:stop], skip_checks=True,
                          nstep=stop - k, initial_warmstart=warmstart,
                          state=states[None, k:stop], sensordata=sensordata[None, k:stop])

@@ -41,7 +41,7 @@ from qdsega.layered import (
 )
 from qdsega.sim.cache import TransitionCache, transition_key
 from qdsega.sim.models import compile_mjcf, load_mjcf
-from qdsega.sim.rollout import BatchRollout, healthy_rows, saturated
+from qdsega.sim.rollout import BatchRollout, Progress, saturated
 from qdsega.subset import ClosedSubset
 from qdsega.tasks.arm.config import ArmConfig, ArmPhysicsConfig
 from qdsega.tasks.arm.contact import (
@@ -136,23 +136,6 @@ class TransitionSimulator:
         mujoco.mj_forward(self.model, data)
         return self.batch.state(data)
 
-    def _arrived(self, states: np.ndarray, q1: np.ndarray, ramp_time: float) -> np.ndarray:
-        """Per row: past the ramp, every joint within tolerance of ``q1`` and at rest."""
-        cfg = self.config
-        nq, nv = self.model.nq, self.model.nv
-        qpos = states[:, 1:][:, self.joint_qpos]
-        qvel = states[:, 1 + nq:1 + nq + nv]
-        with np.errstate(invalid="ignore"):
-            return (states[:, 0] >= ramp_time - 1e-12) & \
-                np.all(np.abs(qpos - q1) < math.radians(cfg.tolerance_deg), axis=1) & \
-                np.all(np.abs(qvel) < cfg.velocity_tolerance, axis=1)
-
-    def _done(self, states: np.ndarray, q1: np.ndarray, ramp_time: float) -> bool:
-        """Whether a move's verdict is known from its rows so far: arrived, or its physics
-        failed (no row after a failed one is healthy)."""
-        healthy = healthy_rows(states, 0.0)
-        return bool((self._arrived(states, q1, ramp_time) & healthy).any()) or not healthy[-1]
-
     def simulate(self, q0s: np.ndarray, q1s: np.ndarray) -> list[Transition]:
         """Simulate the moves ``q0s[i] -> q1s[i]`` ``(n, n_joints)`` from rest, each alone
         until its verdict is known (``BatchRollout.staged``), so its result does not depend
@@ -166,13 +149,26 @@ class TransitionSimulator:
         times = np.arange(int(total.max())) * dt  # control of step k acts from time k dt
         control = np.stack([ramp(q0, q1, omega, times) for q0, q1 in zip(q0s, q1s, strict=True)])
         initial = np.stack([self.initial_state(q0) for q0 in q0s])
-        runs = self.batch.staged(
-            initial, control, first_steps=first, total_steps=total,
-            done=lambda i, st, sd: self._done(st, q1s[i], ramps[i]))
+        nq, nv = self.model.nq, self.model.nv
+        qpos_col, qvel_col = 1 + self.joint_qpos, np.arange(1 + nq, 1 + nq + nv)
+        tolerance = math.radians(cfg.tolerance_deg)
+        seen = Progress(len(q0s))
+
+        def done(i: int, st: np.ndarray, sd: np.ndarray) -> bool:
+            # arrived: past the ramp (t >= ramp - 1e-12, from time 0), every joint within
+            # tolerance of its target and every joint at rest; or the physics failed
+            seen.scan(i, st, 0.0, 0.0, 0.0, ramps[i] - 1e-12, qpos_col, q1s[i], tolerance,
+                      qvel_col, cfg.velocity_tolerance, -1, 0.0)
+            return seen.done(i)
+
+        # nothing can be known before the ramp ends but a failure, which is rare: the
+        # first check comes there
+        runs = self.batch.staged(initial, control, first_steps=first, total_steps=total,
+                                 done=done, first_check=np.floor(ramps / dt).astype(int))
         out = []
         for i, (st, sd) in enumerate(runs):
             end, reason = self.batch.verdict(
-                self._arrived(st, q1s[i], ramps[i]), healthy_rows(st, 0.0),
+                *seen.rows(i, len(st)),
                 lambda row, sd=sd: saturated(sd[row], self.force_sensor, self.force_limit,
                                              cfg.saturation_fraction))
             keep = np.append(np.arange(cfg.record_every - 1, end, cfg.record_every), end)

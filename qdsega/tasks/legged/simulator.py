@@ -28,11 +28,10 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from numba import njit
 
 from qdsega.layered import LowerAgentReason
 from qdsega.sim.models import load_mjcf
-from qdsega.sim.rollout import BatchRollout, healthy_rows, saturated
+from qdsega.sim.rollout import BatchRollout, Progress, healthy_rows, saturated
 from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.support import support_scan
 
@@ -54,42 +53,6 @@ def scene(broken_legs: tuple[int, ...], physics: LeggedPhysicsConfig):
         for name in (f"thigh{leg}", f"shank{leg}", f"foot{leg}", f"foot{leg}_visual"):
             root.find("geom", name).rgba = list(BROKEN_RGBA)
     return root
-
-
-@njit(cache=True)
-def arrival_scan(states, start, t_prev, t_first, dt, ramp_end, qpos_col, qvel_col, goal,
-                 tolerance, velocity_tolerance, root_col, body_speed_tolerance):
-    """The rows of ``states`` (FULLPHYSICS rows of one step) from ``start`` on: the first at
-    which the step has arrived and the first unhealthy one, ``(arrived, unhealthy)``, -1 for
-    none; the scan stops at the first of the two.
-
-    Arrived: past the ramps (``t_first`` the time of the step's first row), every working
-    joint (columns ``qpos_col``, ``qvel_col``) within ``tolerance`` [rad] of ``goal`` and
-    slower than ``velocity_tolerance``, the torso (linear velocity from ``root_col``)
-    slower than ``body_speed_tolerance``. Unhealthy: not finite, or its time not after the
-    row before (``t_prev`` for the row ``start``): ``qdsega.sim.rollout.healthy_rows``.
-    """
-    for k in range(start, states.shape[0]):
-        row = states[k]
-        if not row[0] > (t_prev if k == start else states[k - 1, 0]):
-            return -1, k
-        for x in row:
-            if not np.isfinite(x):
-                return -1, k
-        if not row[0] - t_first + dt >= ramp_end - 1e-9:
-            continue
-        vx, vy, vz = row[root_col], row[root_col + 1], row[root_col + 2]
-        if not np.sqrt(vx * vx + vy * vy + vz * vz) < body_speed_tolerance:
-            continue
-        arrived = True
-        for j in range(goal.shape[0]):
-            if not (abs(row[qpos_col[j]] - goal[j]) < tolerance
-                    and abs(row[qvel_col[j]]) < velocity_tolerance):
-                arrived = False
-                break
-        if arrived:
-            return k, -1
-    return -1, -1
 
 
 def swing_angle(model: mujoco.MjModel, config: LeggedConfig) -> float:
@@ -284,32 +247,26 @@ class TransitionSimulator:
         goal = [self.joint_targets(a) for a in after]
         t_start = [float(x[0]) for x in initial]
         tolerance = math.radians(cfg.tolerance_deg)
-        # what each step's rows have shown so far (rows checked, first arrived and first
-        # unhealthy row, the support rule's fall, its kind and its leaky count)
-        checked, arrived, unhealthy = (np.zeros(n, np.int64), np.full(n, -1), np.full(n, -1))
+        seen = Progress(n)  # rows checked, first arrived and first unhealthy row
+        # and the support rule's fall, the rule that saw it and its leaky count
         fall, kind, outside = np.full(n, -1), np.zeros(n, np.int64), np.zeros(n, np.int64)
 
         def done(i: int, st: np.ndarray, sd: np.ndarray) -> bool:
             # only the new rows: the earlier ones had neither arrived nor failed nor fallen
-            k0, checked[i] = checked[i], len(st)
-            arrived[i], unhealthy[i] = arrival_scan(
-                st, k0, st[k0 - 1, 0] if k0 else t_start[i], st[0, 0], self.dt, ramp_end[i],
-                self.qpos_col, self.qvel_col, goal[i], tolerance, cfg.velocity_tolerance,
-                self.root_col, cfg.body_speed_tolerance)
+            k0 = seen.checked[i]
+            # past the ramps: (t - t_first) + dt >= ramp_end - 1e-9, t_first the first row's
+            seen.scan(i, st, t_start[i], float(st[0, 0]), self.dt,
+                      ramp_end[i] - 1e-9, self.qpos_col, goal[i], tolerance, self.qvel_col,
+                      cfg.velocity_tolerance, self.root_col, cfg.body_speed_tolerance)
             if stop_at_tumble:
                 fall[i], kind[i], outside[i] = self.tumble_scan(sd, int(k0), int(outside[i]))
-            return arrived[i] >= 0 or unhealthy[i] >= 0 or fall[i] >= 0
+            return seen.done(i) or fall[i] >= 0
 
         runs = self.batch.staged(np.asarray(initial), control, first_steps=first,
                                  total_steps=total, done=done)
         out = []
         for i, (st, sd) in enumerate(runs):
-            reached = np.zeros(len(st), dtype=bool)
-            healthy = np.ones(len(st), dtype=bool)
-            if arrived[i] >= 0:
-                reached[arrived[i]] = True
-            if unhealthy[i] >= 0:
-                healthy[unhealthy[i]:] = False
+            reached, healthy = seen.rows(i, len(st))
             end, reason = self.batch.verdict(
                 reached, healthy,
                 lambda row, sd=sd: saturated(sd[row], self.torque_adr, self.torque_limit,
