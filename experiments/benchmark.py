@@ -14,6 +14,7 @@ process after a small run has compiled everything. Results go to ``benchmark.jso
 
 from __future__ import annotations
 
+import csv
 import os
 import platform
 import shutil
@@ -26,7 +27,68 @@ from pathlib import Path
 from experiments import arm_environment_change as arm
 from experiments import legged_leg_failure as legged
 from qdsega.cli import OneLineParser, versions
-from qdsega.io import write_json
+from qdsega.io import read_json, write_json
+
+#: the figures before the work on speed (README at 5104a7c, 2 cores; the machine's own mj_step
+#: speed is printed beside, as machines differ): (benchmark key, field) -> (figure, target)
+BEFORE = {
+    ("legged_physics", "cold_wall_s"): (1586.0, 780.0),
+    ("arm_physics", "cold_wall_s"): (506.0, 240.0),
+    ("arm_physics", "peak_rss_mb"): (1600.0, 1000.0),
+    ("legged_physics", "peak_rss_mb"): (None, 1000.0),
+    ("legged", "cold_wall_s"): (75.0, 45.0),
+    ("legged", "warm_wall_s"): (73.0, 45.0),
+    ("arm", "cold_wall_s"): (9.5, None),
+    ("arm", "warm_wall_s"): (3.9, 2.0),
+    ("legged_physics_rates", "mj_step_us_per_physics_step"): (27.0, None),
+    ("legged_physics_rates", "batch1_ratio"): (0.93, 0.9),
+    ("physics_rates", "batch1_ratio"): (0.77, 0.9),
+}
+
+
+def _physics_run(module, argv: list[str]) -> dict:
+    """Wall time, peak RSS and the last generation's work of one run in a fresh process."""
+    work = Path(tempfile.mkdtemp(prefix="qdsega-bench-"))
+    try:
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", module.__name__, *argv, "--out",
+                        str(work / "run")], check=True)
+        out = {"cold_wall_s": round(time.perf_counter() - start, 1),
+               "peak_rss_mb": read_json(work / "run" / "summary.json")["peak_rss_mb"]}
+        with open(work / "run" / "metrics.csv") as f:
+            last = list(csv.DictReader(f))[-1]
+        for column in ("cached_steps", "mj_steps"):
+            if column in last:
+                out[column] = int(last[column])
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
+def mujoco_timers(model, initial, control) -> dict:
+    """MuJoCo's own timers (``data.timer``) over one plain loop of ``mj_step``: microseconds
+    a physics step per stage (step, forward and its position, collision, constraint,
+    velocity, actuation; advance), from the states ``initial`` ``(n, nstate)``
+    with the setpoints ``control`` ``(n, k, nu)``."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    steps = 0
+    start = time.perf_counter()
+    for x, ctrl in zip(initial, control, strict=True):
+        mujoco.mj_setState(model, data, x, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        for u in ctrl:
+            data.ctrl[:] = u
+            mujoco.mj_step(model, data)
+        steps += len(ctrl)
+    wall = time.perf_counter() - start
+    out = {"python_loop_us": round(wall / steps * 1e6, 2)}
+    for name in ("STEP", "FORWARD", "POSITION", "POS_KINEMATICS", "POS_INERTIA",
+                 "POS_COLLISION", "COL_BROAD", "COL_NARROW", "POS_MAKE", "CONSTRAINT",
+                 "VELOCITY", "ACTUATION", "ADVANCE"):
+        timer = data.timer[getattr(mujoco.mjtTimer, f"mjTIMER_{name}")]
+        out[name.lower() + "_us"] = round(timer.duration / steps * 1e6, 2)
+    return out
 
 
 def _bench(module, argv: list[str], small: list[str]) -> tuple[float, float]:
@@ -109,6 +171,10 @@ def bench_arm_physics_rates(n_moves: int = 256, frames: int = 120) -> dict:
         out[f"batch{batch}_mj_steps_per_s"] = round(ours)
         out[f"batch{batch}_rollout_mj_steps_per_s"] = round(raw)
         out[f"batch{batch}_ratio"] = round(ours / raw, 3)
+    t = np.arange(400) * sim.batch.dt
+    out["mujoco_timers"] = mujoco_timers(
+        sim.model, np.stack([sim.initial_state(x) for x in q0[:16]]),
+        np.stack([ramp(x, y, arm.joint_speed, t) for x, y in zip(q0[:16], q1[:16], strict=True)]))
     renderer = OffscreenRenderer(physics.model, 640, 480)
     data = mujoco.MjData(physics.model)
     mujoco.mj_forward(physics.model, data)
@@ -127,17 +193,9 @@ def bench_arm_physics_rates(n_moves: int = 256, frames: int = 120) -> dict:
 def bench_arm_physics(case: str, preset: str, seed: int) -> dict:
     argv = ["--case", case, "--preset", preset, "--seed", str(seed), "--backend", "physics",
             "--quiet"]
-    work = Path(tempfile.mkdtemp(prefix="qdsega-bench-"))
-    try:
-        start = time.perf_counter()
-        subprocess.run([sys.executable, "-m", arm.__name__, *argv, "--out", str(work / "run")],
-                       check=True)
-        wall = time.perf_counter() - start
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
     return {"benchmark": "arm paper scale, physics backend", "case": case, "preset": preset,
             "seed": seed, "generations": 50, "trials_per_generation": 1000,
-            "cold_wall_s": round(wall, 1), "target_wall_s": 600}
+            **_physics_run(arm, argv), "target_wall_s": 240}
 
 
 def bench_legged_physics_rates(n_steps: int = 256) -> dict:
@@ -194,6 +252,8 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
             fall = sim.tumble_step(sensordata[k])  # stops at a tumble: count what it read
             rows += fall + 1 if fall >= 0 else sensordata.shape[1]
     per_step = (time.perf_counter() - start) / rows
+    out["mujoco_timers"] = mujoco_timers(sim.model, initial[:32], np.stack([
+        sim.control(b, a, 120) for b, a in zip(before[:32], after[:32], strict=True)]))
     out["support_check_rows"] = rows
     out["support_check_us_per_physics_step"] = round(per_step * 1e6, 3)
     out["mj_step_us_per_physics_step"] = round(1e6 * sim.config.nthread / raw, 2)
@@ -202,17 +262,9 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
 
 def bench_legged_physics(preset: str, seed: int) -> dict:
     argv = ["--preset", preset, "--seed", str(seed), "--backend", "physics", "--quiet"]
-    work = Path(tempfile.mkdtemp(prefix="qdsega-bench-"))
-    try:
-        start = time.perf_counter()
-        subprocess.run([sys.executable, "-m", legged.__name__, *argv, "--out",
-                        str(work / "run")], check=True)
-        wall = time.perf_counter() - start
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
     return {"benchmark": "legged paper schedule, physics backend", "preset": preset,
             "seed": seed, "generations": 200, "trials_per_generation": 10_000,
-            "cold_wall_s": round(wall, 1), "target_wall_s": 1800}
+            **_physics_run(legged, argv), "target_wall_s": 780}
 
 
 def bench_compare_models(robot: str) -> dict:
@@ -269,7 +321,19 @@ def main(argv: list[str] | None = None) -> int:
             continue
         print(f"{r['benchmark']}: " + ", ".join(f"{k} {v}" for k, v in r.items()
                                                  if k != "benchmark"))
+    print(before_and_now(result))
     return 0
+
+
+def before_and_now(result: dict) -> str:
+    """The figures of ``BEFORE`` that this benchmark measured, beside what it measured."""
+    lines = ["| benchmark | figure | before | now | target |", "| --- | --- | --- | --- | --- |"]
+    for (name, field), (before, target) in BEFORE.items():
+        if name in result and field in result[name]:
+            lines.append(f"| {result[name]['benchmark']} | {field} | "
+                         f"{'-' if before is None else before} | {result[name][field]} | "
+                         f"{'-' if target is None else target} |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

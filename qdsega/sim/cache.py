@@ -8,12 +8,14 @@ a variable number of *samples* (e.g. the joint angles along the motion) appended
 pool; a row with samples also gets the fields ``start`` and ``length`` into the pool.
 Arrays grow by doubling and ``columns`` hands out views, so adding costs no copy of what
 is stored. What is cached never changes a result: a transition's simulation does not
-depend on its batch (tested), so an empty cache after a resume gives the same run.
+depend on its batch (tested), so an empty cache after a resume gives the same run, and
+``keep`` may drop what is no longer needed to bound the memory (``epoch`` counts drops:
+rows handed out before one are void).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -45,6 +47,7 @@ class TransitionCache:
     def __init__(self, fields: Mapping[str, ColumnSpec],
                  samples: Mapping[str, ColumnSpec] | None = None) -> None:
         self.index: dict[bytes, int] = {}
+        self.epoch = 0  # times ``keep`` dropped rows: rows of an older epoch are void
         self.n = 0  # transitions stored
         self.n_samples = 0  # samples stored
         specs = dict(fields)
@@ -75,6 +78,39 @@ class TransitionCache:
         self.index[key] = row
         self.n += 1
         return row
+
+    def keep(self, keys: Iterable[bytes]) -> int:
+        """Drop every stored transition but those of ``keys`` (keys not stored are
+        ignored); the kept ones are renumbered in their order and their samples compacted
+        into new arrays (views handed out before stay valid, of the old ones). Returns how
+        many were dropped; if any, ``epoch`` goes up by one."""
+        rows = np.array(sorted({self.index[k] for k in keys if k in self.index}),
+                        dtype=np.int64)
+        dropped = self.n - len(rows)
+        if dropped == 0:
+            return 0
+        size = max(1024, 1 << int(len(rows)).bit_length())
+        fields = {}
+        for name, values in self._fields.items():
+            fields[name] = np.zeros((size, *values.shape[1:]), dtype=values.dtype)
+            fields[name][:len(rows)] = values[rows]
+        if self._samples:
+            start, length = self._fields["start"][rows], self._fields["length"][rows]
+            n_samples = int(length.sum())
+            offsets = np.concatenate([[0], np.cumsum(length)[:-1]]).astype(np.int64)
+            take = np.repeat(start - offsets, length) + np.arange(n_samples)
+            pool = max(1 << 16, 1 << n_samples.bit_length())
+            for name, values in self._samples.items():
+                self._samples[name] = np.zeros((pool, *values.shape[1:]), dtype=values.dtype)
+                self._samples[name][:n_samples] = values[take]
+            fields["start"][:len(rows)] = offsets
+            self.n_samples = n_samples
+        self._fields = fields
+        renumber = {int(old): new for new, old in enumerate(rows)}
+        self.index = {k: renumber[r] for k, r in self.index.items() if r in renumber}
+        self.n = len(rows)
+        self.epoch += 1
+        return dropped
 
     def columns(self) -> dict[str, np.ndarray]:
         """Views of every field ``(n, ...)`` and every sample pool ``(n_samples, ...)``."""

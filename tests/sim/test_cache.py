@@ -38,3 +38,32 @@ def test_a_cache_without_samples_has_no_pool():
     cache = TransitionCache(fields={"tumbled": (np.int64, ())})
     cache.add(b"k", {"tumbled": 1})
     assert set(cache.columns()) == {"tumbled"}
+
+
+def test_keep_drops_the_rest_and_compacts_what_it_keeps():
+    cache = TransitionCache(fields={"reason": (np.int64, ())},
+                            samples={"angles": (np.float32, (2,))})
+    rng = np.random.default_rng(1)
+    stored = {}
+    for i in range(2000):
+        angles = rng.random((int(rng.integers(1, 60)), 2)).astype(np.float32)
+        key = transition_key(np.array([i]))
+        cache.add(key, {"reason": i % 5}, {"angles": angles})
+        stored[key] = (i, angles)
+    old = cache.columns()
+    keys = [transition_key(np.array([i])) for i in range(0, 2000, 7)] + [b"never stored"]
+    assert cache.keep(keys) == 2000 - 286 and cache.epoch == 1
+    assert len(cache) == 286 and set(cache.index) == set(keys[:-1])
+    columns = cache.columns()
+    assert columns["angles"].shape[0] == sum(len(stored[k][1]) for k in keys[:-1])
+    rows = [cache.index[k] for k in keys[:-1]]
+    assert rows == list(range(286))  # renumbered in their old order
+    for key in keys[:-1]:
+        i, angles = stored[key]
+        row = cache.index[key]
+        np.testing.assert_array_equal(cache.samples(row)["angles"], angles)
+        assert columns["reason"][row] == i % 5
+    assert old["reason"].shape == (2000,)  # views handed out before still see the old rows
+    assert cache.keep(keys) == 0 and cache.epoch == 1  # nothing to drop: nothing changes
+    cache.add(b"new", {"reason": 4}, {"angles": np.ones((3, 2), np.float32)})
+    np.testing.assert_array_equal(cache.samples(cache.index[b"new"])["angles"], 1.0)

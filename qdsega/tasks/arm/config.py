@@ -103,6 +103,10 @@ class ArmPhysicsConfig:
     record_every: int = choice(5, "physics steps (2 ms) between stored trajectory samples: "
                                "10 ms; the contact test interpolates between them")
     nthread: int = choice(2, "threads a batch of moves runs on: the machine's 2 cores")
+    keep_only_subset: bool = choice(
+        True, "each generation the cache drops the moves not between two states of the "
+        "closed subset: memory stays bounded (1.6 GB of moves by generation 50 without); "
+        "exact: a dropped move simulated again is the same (tested)")
     check_every_steps: int = choice(
         25, "physics steps (50 ms) between checks of whether a move has arrived; results "
         "do not depend on it (tested)")

@@ -199,6 +199,7 @@ class ArmPhysicsData(NamedTuple):
     pair_index: np.ndarray  # (n_states, n_actions) row of the move in ``moves``, -1: missing
     moves: ArmMoves
     params: ArmParams
+    epoch: int = 0  # the cache's epoch the rows are of (``TransitionCache.keep``)
 
 
 @njit(cache=True)
@@ -284,18 +285,28 @@ class ArmPhysics:
 
     def data(self, subset: ClosedSubset, params: ArmParams) -> ArmPhysicsData:
         """The kernel's data for ``subset``; the moves from the initial state that are not
-        cached yet are simulated now, as one batch (every trial starts there)."""
+        cached yet are simulated now, as one batch (every trial starts there). With
+        ``keep_only_subset`` the cache first drops every move that is not between two of
+        the subset's states: data made before are void then (``provide`` refuses them)."""
         keys = [transition_key(g) for g in subset.states]
-        pair_index = np.full((subset.n_states, subset.n_actions), -1, dtype=np.int64)
-        for s in range(subset.n_states):
-            for a in range(subset.n_actions):
-                pair_index[s, a] = self.cache.index.get(keys[s] + keys[subset.next_state[a]], -1)
+        pairs = [[keys[s] + keys[subset.next_state[a]] for a in range(subset.n_actions)]
+                 for s in range(subset.n_states)]
+        if self.config.keep_only_subset:
+            self.cache.keep(k for row in pairs for k in row)
+        pair_index = np.array([[self.cache.index.get(k, -1) for k in row] for row in pairs],
+                              dtype=np.int64).reshape(subset.n_states, subset.n_actions)
         data = ArmPhysicsData(subset.states, subset.next_state, subset.copies, pair_index,
-                              self.moves(), params)
+                              self.moves(), params, self.cache.epoch)
         return self._evaluate(data, [(0, a) for a in np.flatnonzero(pair_index[0] < 0)])
+
+    def _current(self, data: ArmPhysicsData) -> None:
+        if data.epoch != self.cache.epoch:
+            raise RuntimeError("these data are of moves the cache has dropped since: "
+                               "make them again with data(subset)")
 
     def _evaluate(self, data: ArmPhysicsData, pairs: list[tuple[int, int]]) -> ArmPhysicsData:
         """Simulate the missing moves (s, a) of ``pairs``; their rows go into the data."""
+        self._current(data)
         genes, nxt = data.genes, data.next_state
         keys = [transition_key(genes[s], genes[nxt[a]]) for s, a in pairs]
         todo = {}
@@ -323,6 +334,7 @@ class ArmPhysics:
 
     def trajectory(self, data: ArmPhysicsData, s: int, a: int) -> Transition:
         """The stored move (s, a) (it must be in ``data``)."""
+        self._current(data)
         row = int(data.pair_index[s, a])
         samples = self.cache.samples(row)
         return Transition(samples["times"], samples["angles"].astype(float),
