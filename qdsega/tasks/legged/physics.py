@@ -219,17 +219,28 @@ class LeggedPhysics:
 
     def metrics(self, task: Any, subset: ClosedSubset, episode: Any, stats: Any
                 ) -> dict[str, Any]:
-        """Physics columns of ``metrics.csv``: the greedy gait once more as one continuous
-        simulation (the cache assumes every step starts from its stance at rest, which a
-        gait near the support rule's edge can depend on), the lower agents' failures, and
-        this process's simulation work (a resumed run counts from its resume)."""
+        """Physics columns of ``metrics.csv``. The headline columns (``distance_per_step``,
+        ``lateral_per_step``, ``heading_deg``, ``greedy_tumbled``) are the greedy gait once
+        more as one continuous simulation, each step from where the last ended (the cache
+        assumes every step starts from its stance at rest, which a gait near the support
+        rule's edge can depend on); the trial loop's cached ones stay as ``cached_*``. Then
+        the lower agents' failures and this process's simulation work (a resumed run
+        counts from its resume)."""
         from qdsega.tasks.legged.reference import continuous_run
+        from qdsega.tasks.legged.task import wrapped_deg
 
+        cached = task.episode_metrics(episode, stats)
         path = [int(subset.next_state[a]) for a in episode.actions]
         run = continuous_run(self, subset.states[path] + 1)
+        end = run["poses"][-1]
         return {
-            "continuous_distance_per_step": float(run["poses"][-1, 0]) / self.evaluation_steps,
+            "distance_per_step": float(end[0]) / self.evaluation_steps,
+            "lateral_per_step": float(end[1]) / self.evaluation_steps,
+            "heading_deg": wrapped_deg(float(end[2])),
+            "greedy_tumbled": int(run["stopped_at"] is not None),
             "continuous_stopped_at": int(run["stopped_at"] or 0),
+            **{f"cached_{k}": cached[k] for k in ("distance_per_step", "lateral_per_step",
+                                                 "heading_deg", "greedy_tumbled")},
             "cached_steps": self.cache.n, "mj_steps": self.simulator.batch.mj_steps,
             "physics_warnings": self.simulator.batch.failures,
             "lower_agent_failure_rate": stats.rate(Outcome.LOWER_AGENT_PENALTY),

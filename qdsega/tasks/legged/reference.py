@@ -67,14 +67,16 @@ def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
 
 
 def continuous_run(physics: LeggedPhysics, leg_states: np.ndarray, *,
-                   keep_states: bool = False) -> dict[str, Any]:
+                   keep_states: bool = False, stop_at_tumble: bool = True) -> dict[str, Any]:
     """The desired leg states ``(n, 12)`` (1-4) as one continuous MuJoCo simulation.
 
     Each step starts where the last one ended (not from a settled stance, as cached steps
     do); the torso's poses after each step are measured relative to the settled initial
     stance, so they compare with ``LeggedPhysics.chain``. Returns the poses, the step it
     stopped at (a tumble or the lower agents' failure; None if neither) and, with
-    ``keep_states``, every physics state.
+    ``keep_states``, every physics state. A step that tumbles ends where the support rule
+    saw the fall, or with ``stop_at_tumble=False`` at the step's own end (a video shows the
+    fall).
     """
     sim = physics.simulator
     legs = reached(physics, leg_states)
@@ -85,7 +87,8 @@ def continuous_run(physics: LeggedPhysics, leg_states: np.ndarray, *,
     trajectory = [state[None]]
     stopped = None
     for k, after in enumerate(legs):
-        res = sim.simulate(state[None], before[None], after[None], keep_states=keep_states)[0]
+        res = sim.simulate(state[None], before[None], after[None], keep_states=keep_states,
+                           stop_at_tumble=stop_at_tumble)[0]
         state = res.end_state
         poses.append(np.array(body_delta(origin, torso_pose(state, sim.root_qpos))))
         if keep_states:
@@ -107,7 +110,7 @@ def episode_frames(physics: LeggedPhysics, leg_states: np.ndarray, renderer, *,
     Returns the frames and their true rate (a whole number of physics steps per frame,
     nearest to ``fps``), so that the video plays in real time.
     """
-    run = continuous_run(physics, leg_states, keep_states=True)
+    run = continuous_run(physics, leg_states, keep_states=True, stop_at_tumble=False)
     model = physics.model
     data = mujoco.MjData(model)
     every = max(1, round(1.0 / (fps * model.opt.timestep)))

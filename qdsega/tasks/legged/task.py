@@ -178,11 +178,14 @@ class LeggedTask(BackendTask):
                 **self.backend.metrics(self, subset, episode, stats)}
 
     def episode_metrics(self, episode: Episode, stats: LearningStats) -> dict[str, Any]:
-        """The columns of ``metrics.csv`` both backends have, of a greedy ``episode``."""
-        x, y = episode.env[-1, 0], episode.env[-1, 1]
+        """The columns of ``metrics.csv`` both backends have, of a greedy ``episode`` as
+        the trial loop ran it (the physics backend puts its continuous run in their place
+        and keeps these as ``cached_*``, ``LeggedPhysics.metrics``)."""
+        x, y, heading = episode.env[-1, 0], episode.env[-1, 1], episode.env[-1, 2]
         return {
             "distance_per_step": float(x) / self.evaluation_steps,
             "lateral_per_step": float(y) / self.evaluation_steps,
+            "heading_deg": wrapped_deg(float(heading)),
             "tumble_rate": stats.rate(Outcome.PENALTY),
             "optimal_distance_per_step": self.optimal_distance_per_step(),
             "greedy_tumbled": int(episode.outcome == Outcome.PENALTY),
@@ -198,6 +201,11 @@ class LeggedTask(BackendTask):
             "optimal_distance_per_step": self.optimal_distance_per_step(),
             "evaluation_steps": self.evaluation_steps,
         }
+
+
+def wrapped_deg(angle: float) -> float:
+    """An angle [rad] in degrees, in [-180, 180)."""
+    return (math.degrees(angle) + 180.0) % 360.0 - 180.0
 
 
 def keep_broken(states: np.ndarray, broken: np.ndarray, initial: np.ndarray | int) -> np.ndarray:

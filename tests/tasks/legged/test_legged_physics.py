@@ -405,14 +405,22 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken
     assert len(rows) == 4 and "cached_steps" in rows[0]
     with open(full / "metrics.csv") as f:
         by_gen = {int(row["generation"]): row for row in csv.DictReader(f)}
-    # the continuous columns are the recorded greedy gait run without the cache
+    # the headline columns are the recorded greedy gait run without the cache; the
+    # trial loop's own are the cached_* ones
     for gen, task in ((2, intact), (3, broken)):
-        states = json.loads((full / "episodes" / f"gen{gen:03d}.json").read_text())["leg_states"]
-        run = continuous_run(task, np.array(states[1:]))
+        record = json.loads((full / "episodes" / f"gen{gen:03d}.json").read_text())
+        run = continuous_run(task, np.array(record["leg_states"][1:]))
         row = by_gen[gen]
         assert int(row["continuous_stopped_at"]) == (run["stopped_at"] or 0)
-        assert float(row["continuous_distance_per_step"]) == pytest.approx(
+        assert int(row["greedy_tumbled"]) == int(run["stopped_at"] is not None)
+        assert float(row["distance_per_step"]) == pytest.approx(
             run["poses"][-1, 0] / 30, abs=1e-12)
+        assert float(row["lateral_per_step"]) == pytest.approx(
+            run["poses"][-1, 1] / 30, abs=1e-12)
+        assert float(row["heading_deg"]) == pytest.approx(
+            math.degrees(run["poses"][-1, 2]), abs=1e-9)
+        assert float(row["cached_distance_per_step"]) == pytest.approx(
+            record["episode"]["env"][-1][0] / 30, abs=1e-12)
     record = json.loads((full / "config.json").read_text())
     assert record["experiment_config"]["backend"] == "physics"
     assert record["reference"]["broken"]["reference_gait"]["kind"] == "scaled"
