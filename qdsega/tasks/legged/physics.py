@@ -233,12 +233,18 @@ class LeggedPhysics:
         path = [int(subset.next_state[a]) for a in episode.actions]
         run = continuous_run(self, subset.states[path] + 1)
         end = run["poses"][-1]
+        distance, stopped = float(end[0]) / self.evaluation_steps, run["stopped_at"] is not None
+        cached_distance = cached["distance_per_step"]
         return {
-            "distance_per_step": float(end[0]) / self.evaluation_steps,
+            "distance_per_step": distance,
             "lateral_per_step": float(end[1]) / self.evaluation_steps,
             "heading_deg": wrapped_deg(float(end[2])),
-            "greedy_tumbled": int(run["stopped_at"] is not None),
+            "greedy_tumbled": int(stopped),
             "continuous_stopped_at": int(run["stopped_at"] or 0),
+            # the cache's word on this gait holds in continuous simulation: no stop the
+            # cache did not see, and the distance within 5 % of the cached one
+            "cache_agrees": int(not (stopped and not cached["greedy_tumbled"])
+                                and abs(distance - cached_distance) <= 0.05 * abs(cached_distance)),
             **{f"cached_{k}": cached[k] for k in ("distance_per_step", "lateral_per_step",
                                                  "heading_deg", "greedy_tumbled")},
             "cached_steps": self.cache.n, "mj_steps": self.simulator.batch.mj_steps,

@@ -421,6 +421,10 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken
             math.degrees(run["poses"][-1, 2]), abs=1e-9)
         assert float(row["cached_distance_per_step"]) == pytest.approx(
             record["episode"]["env"][-1][0] / 30, abs=1e-12)
+        cached, continuous = float(row["cached_distance_per_step"]), float(row["distance_per_step"])
+        unseen_stop = row["greedy_tumbled"] == "1" and row["cached_greedy_tumbled"] == "0"
+        assert row["cache_agrees"] == str(int(
+            not unseen_stop and abs(continuous - cached) <= 0.05 * abs(cached)))
     record = json.loads((full / "config.json").read_text())
     assert record["experiment_config"]["backend"] == "physics"
     assert record["reference"]["broken"]["reference_gait"]["kind"] == "scaled"
