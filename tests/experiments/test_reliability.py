@@ -37,7 +37,8 @@ def arm(out, *extra, stop_after=None, case="goal"):
 
 
 def files(out):
-    """Every file of a run as bytes, ``metrics.csv`` without ``wall_s``; not the lock."""
+    """Every file of a run as bytes, ``metrics.csv`` without ``wall_s`` and ``summary.json``
+    without its time and memory (they differ between runs of one seed); not the lock."""
     out_files = {}
     for path in sorted(out.rglob("*")):
         rel = str(path.relative_to(out))
@@ -46,6 +47,11 @@ def files(out):
         if rel == "metrics.csv":
             rows = io.read_csv(path)
             out_files[rel] = [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+        elif rel == "summary.json":
+            summary = io.read_json(path)
+            assert summary["wall_s"] >= 0 and summary["peak_rss_mb"] > 0
+            out_files[rel] = {k: v for k, v in summary.items()
+                              if k not in ("wall_s", "peak_rss_mb")}
         else:
             out_files[rel] = path.read_bytes()
     return out_files
