@@ -5,7 +5,8 @@ servos' setpoints ramp toward the desired angles at the stepping motors' common 
 velocity (each stops at its target); a lower agent reports *reached* when its joint is
 within ``tolerance_deg`` of the target and turns slower than ``velocity_tolerance``, after
 its ramp has ended. The verdicts otherwise (``SATURATED``, ``TIMEOUT``, ``DIVERGED``) and
-the two-stage batched simulation are the shared layer's (``qdsega.sim.rollout``).
+the simulation of each move until its verdict is known are the shared layer's
+(``qdsega.sim.rollout``).
 
 Why moves can be cached (``DESIGN.md``): the upper agent waits until every lower agent has
 arrived, so the joint trajectory of a move from interior state s to action a depends on

@@ -12,9 +12,10 @@ Lifting before swinging and lowering after it is what keeps a returning foot fro
 dragging on the ground (a 2 -> 3 leg swings in the air); a phase that no leg needs is
 skipped. After the ramps the step has *arrived* when every working joint is within
 ``tolerance_deg`` of its target and turns slower than ``velocity_tolerance`` and the torso
-is at rest (``body_speed_tolerance``). The two-stage simulation and the verdicts otherwise
-(``SATURATED``, ``TIMEOUT``, ``DIVERGED``) are the shared layer's (``qdsega.sim.rollout``);
-tumbling is ``qdsega.tasks.legged.support``.
+is at rest (``body_speed_tolerance``). The simulation of each step until its verdict is
+known (arrived, fallen, failed) and the verdicts otherwise (``SATURATED``, ``TIMEOUT``,
+``DIVERGED``) are the shared layer's (``qdsega.sim.rollout``); tumbling is
+``qdsega.tasks.legged.support``.
 
 Broken legs (PyMJCF, ``scene``): their servos and joints are removed, the leg is folded
 up (lift ``broken_fold_deg``) and its foot collides with nothing, so it neither moves nor
