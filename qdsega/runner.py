@@ -21,6 +21,7 @@ before anything is written.
 from __future__ import annotations
 
 import json
+import resource
 import sys
 import time
 from collections.abc import Callable
@@ -271,9 +272,6 @@ class Run:
 
 def peak_rss_mb() -> float:
     """This process's peak resident memory [MB] (Linux: ``ru_maxrss`` is in KiB)."""
-    import resource
-    import sys
-
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return round(peak / (1024 * 1024 if sys.platform == "darwin" else 1024), 1)
 

@@ -86,18 +86,19 @@ def arrival_scan(states, start, t_prev, t_origin, t_add, t_ready, qpos_col, goal
             vx, vy, vz = row[body_col], row[body_col + 1], row[body_col + 2]
             if not np.sqrt(vx * vx + vy * vy + vz * vz) < body_speed_tolerance:
                 continue
-        arrived = True
-        for j in range(qpos_col.shape[0]):
-            if not abs(row[qpos_col[j]] - goal[j]) < tolerance:
-                arrived = False
-                break
-        for j in range(qvel_col.shape[0]):
-            if not (arrived and abs(row[qvel_col[j]]) < velocity_tolerance):
-                arrived = False
-                break
-        if arrived:
+        if _all_within(row, qpos_col, goal, tolerance) and \
+                _all_within(row, qvel_col, np.zeros(qvel_col.shape[0]), velocity_tolerance):
             return k, -1
     return -1, -1
+
+
+@njit(cache=True)
+def _all_within(row, cols, target, tolerance):
+    """Whether ``|row[cols[j]] - target[j]| < tolerance`` for every ``j`` (False for NaN)."""
+    for j in range(cols.shape[0]):
+        if not abs(row[cols[j]] - target[j]) < tolerance:
+            return False
+    return True
 
 
 class Progress:
@@ -110,13 +111,15 @@ class Progress:
         self.arrived = np.full(n, -1, dtype=np.int64)
         self.unhealthy = np.full(n, -1, dtype=np.int64)
 
-    def scan(self, i: int, states: np.ndarray, t_start: float, *rule: Any) -> None:
+    def scan(self, i: int, states: np.ndarray, t_start: float, *rule: Any) -> int:
         """``arrival_scan`` of transition ``i``'s new rows (``t_start``: the time of its
-        start state; ``rule``: ``arrival_scan``'s arguments from ``t_origin`` on)."""
+        start state; ``rule``: ``arrival_scan``'s arguments from ``t_origin`` on); returns
+        the first new row."""
         k0 = int(self.checked[i])
         self.checked[i] = len(states)
         t_prev = float(states[k0 - 1, 0]) if k0 else t_start
         self.arrived[i], self.unhealthy[i] = arrival_scan(states, k0, t_prev, *rule)
+        return k0
 
     def done(self, i: int) -> bool:
         """Whether transition ``i`` has arrived or failed."""
@@ -197,7 +200,6 @@ class BatchRollout:
         """
         n = len(initial)
         out: list[tuple[np.ndarray, np.ndarray]] = [None] * n  # type: ignore[list-item]
-        steps = np.zeros(n, dtype=np.int64)
 
         def work(worker: int) -> None:
             for i in range(worker, n, len(self.datas)):
@@ -205,14 +207,13 @@ class BatchRollout:
                     worker, initial[i], control[i], int(first_steps[i]), int(total_steps[i]),
                     0 if first_check is None else int(first_check[i]),
                     lambda st, sd, i=i: done(i, st, sd))
-                steps[i] = len(out[i][0])
 
         workers = min(n, len(self.datas))
         if workers <= 1:
             work(0)
         else:
             list(self._pool.map(work, range(workers)))
-        self.mj_steps += int(steps.sum())
+        self.mj_steps += sum(len(states) for states, _ in out)
         return out
 
     def _transition(self, worker: int, initial: np.ndarray, control: np.ndarray, first: int,

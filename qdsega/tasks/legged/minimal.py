@@ -173,8 +173,8 @@ class SvininModel:
         return optimal_distance_per_step(
             self.config, (int(working[self.side == 0].sum()), int(working[self.side == 1].sum())))
 
-    def metrics(self, task: Any, subset: ClosedSubset, episode: Any, stats: Any
-                ) -> dict[str, Any]:
+    def metrics(self, task: Any, subset: ClosedSubset, episode: Any, stats: Any,
+                common: dict[str, Any]) -> dict[str, Any]:
         return {}
 
     def describe(self) -> dict[str, Any]:

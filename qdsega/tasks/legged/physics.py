@@ -217,24 +217,24 @@ class LeggedPhysics:
     def optimal_distance_per_step(self) -> float:
         return self.reference()["distance_per_step"]
 
-    def metrics(self, task: Any, subset: ClosedSubset, episode: Any, stats: Any
-                ) -> dict[str, Any]:
+    def metrics(self, task: Any, subset: ClosedSubset, episode: Any, stats: Any,
+                common: dict[str, Any]) -> dict[str, Any]:
         """Physics columns of ``metrics.csv``. The headline columns (``distance_per_step``,
         ``lateral_per_step``, ``heading_deg``, ``greedy_tumbled``) are the greedy gait once
         more as one continuous simulation, each step from where the last ended (the cache
         assumes every step starts from its stance at rest, which a gait near the support
-        rule's edge can depend on); the trial loop's cached ones stay as ``cached_*``. Then
+        rule's edge can depend on); the trial loop's, in ``common``
+        (``LeggedTask.episode_metrics``), stay as ``cached_*``. Then
         the lower agents' failures and this process's simulation work (a resumed run
         counts from its resume)."""
         from qdsega.tasks.legged.reference import continuous_run
         from qdsega.tasks.legged.task import wrapped_deg
 
-        cached = task.episode_metrics(episode, stats)
         path = [int(subset.next_state[a]) for a in episode.actions]
         run = continuous_run(self, subset.states[path] + 1)
         end = run["poses"][-1]
         distance, stopped = float(end[0]) / self.evaluation_steps, run["stopped_at"] is not None
-        cached_distance = cached["distance_per_step"]
+        cached_distance = common["distance_per_step"]
         return {
             "distance_per_step": distance,
             "lateral_per_step": float(end[1]) / self.evaluation_steps,
@@ -243,9 +243,9 @@ class LeggedPhysics:
             "continuous_stopped_at": int(run["stopped_at"] or 0),
             # the cache's word on this gait holds in continuous simulation: no stop the
             # cache did not see, and the distance within 5 % of the cached one
-            "cache_agrees": int(not (stopped and not cached["greedy_tumbled"])
+            "cache_agrees": int(not (stopped and not common["greedy_tumbled"])
                                 and abs(distance - cached_distance) <= 0.05 * abs(cached_distance)),
-            **{f"cached_{k}": cached[k] for k in ("distance_per_step", "lateral_per_step",
+            **{f"cached_{k}": common[k] for k in ("distance_per_step", "lateral_per_step",
                                                  "heading_deg", "greedy_tumbled")},
             "cached_steps": self.cache.n, "mj_steps": self.simulator.batch.mj_steps,
             "physics_warnings": self.simulator.batch.failures,

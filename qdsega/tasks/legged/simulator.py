@@ -253,14 +253,14 @@ class TransitionSimulator:
         fall, kind, outside = np.full(n, -1), np.zeros(n, np.int64), np.zeros(n, np.int64)
 
         def done(i: int, st: np.ndarray, sd: np.ndarray) -> bool:
-            # only the new rows: the earlier ones had neither arrived nor failed nor fallen
-            k0 = seen.checked[i]
+            # only the new rows: the earlier ones had neither arrived nor failed nor fallen;
             # past the ramps: (t - t_first) + dt >= ramp_end - 1e-9, t_first the first row's
-            seen.scan(i, st, t_start[i], float(st[0, 0]), self.dt,
-                      ramp_end[i] - 1e-9, self.qpos_col, goal[i], tolerance, self.qvel_col,
-                      cfg.velocity_tolerance, self.root_col, cfg.body_speed_tolerance)
+            k0 = seen.scan(i, st, t_start[i], float(st[0, 0]), self.dt,
+                           ramp_end[i] - 1e-9, self.qpos_col, goal[i], tolerance,
+                           self.qvel_col, cfg.velocity_tolerance, self.root_col,
+                           cfg.body_speed_tolerance)
             if stop_at_tumble:
-                fall[i], kind[i], outside[i] = self.tumble_scan(sd, int(k0), int(outside[i]))
+                fall[i], kind[i], outside[i] = self.tumble_scan(sd, k0, int(outside[i]))
             return seen.done(i) or fall[i] >= 0
 
         runs = self.batch.staged(np.asarray(initial), control, first_steps=first,

@@ -99,7 +99,7 @@ class LeggedBackend(Protocol):
     def optimal_distance_per_step(self) -> float: ...
 
     def metrics(self, task: LeggedTask, subset: ClosedSubset, episode: Episode,
-                stats: LearningStats) -> dict[str, Any]: ...
+                stats: LearningStats, common: dict[str, Any]) -> dict[str, Any]: ...
 
     def describe(self) -> dict[str, Any]: ...
 
@@ -174,8 +174,8 @@ class LeggedTask(BackendTask):
     def metrics(self, subset: ClosedSubset, q: np.ndarray, stats: LearningStats,
                 rng: np.random.Generator) -> dict[str, Any]:
         episode = self.greedy(subset, q)
-        return {**self.episode_metrics(episode, stats),
-                **self.backend.metrics(self, subset, episode, stats)}
+        common = self.episode_metrics(episode, stats)
+        return {**common, **self.backend.metrics(self, subset, episode, stats, common)}
 
     def episode_metrics(self, episode: Episode, stats: LearningStats) -> dict[str, Any]:
         """The columns of ``metrics.csv`` both backends have, of a greedy ``episode`` as
