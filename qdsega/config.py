@@ -198,10 +198,13 @@ def parse_override(text: str, preset: Any) -> tuple[str, str, Any]:
             f.name for f in dataclasses.fields(sections[section])}:
         raise ValueError(f"expected section.field=value with a field of "
                          f"{', '.join(sections)}, got {text!r}")
-    kind = type(getattr(sections[section], field_name))
+    current = getattr(sections[section], field_name)
+    kind = type(current)
+    if kind is tuple:
+        return section, field_name, _parse_numbers(name, raw, current)
     if kind not in (bool, int, float, str):
-        raise ValueError(f"{name} is a {kind.__name__}: --override sets numbers, flags and "
-                         "names only")
+        raise ValueError(f"{name} is a {kind.__name__}: --override sets numbers, tuples of "
+                         "numbers, flags and names only")
     try:
         if kind is bool:
             if raw.lower() not in ("true", "false"):
@@ -216,6 +219,22 @@ def parse_override(text: str, preset: Any) -> tuple[str, str, Any]:
     return section, field_name, value
 
 
+def _parse_numbers(name: str, raw: str, current: tuple) -> tuple:
+    """``"a,b,c"`` -> a tuple of as many numbers as ``current`` holds, of its elements' type."""
+    kinds = {type(v) for v in current}
+    if not current or not kinds <= {int, float}:
+        raise ValueError(f"{name} is not a tuple of numbers: --override cannot set it")
+    kind = float if float in kinds else int
+    try:
+        value = tuple(kind(v) for v in raw.split(","))
+    except ValueError:
+        value = ()
+    if len(value) != len(current) or any(math.isnan(v) for v in value):
+        raise ValueError(f"{name} takes {len(current)} comma-separated {kind.__name__}s, "
+                         f"got {raw!r}")
+    return value
+
+
 def override_preset(preset: Any, overrides: list[tuple[str, str, Any]]) -> Any:
     """``preset`` with each ``(section, field, value)`` changed, named after the changes
     (``selective+ga.elite=20``), every change given its reason; the result is validated by
@@ -228,7 +247,8 @@ def override_preset(preset: Any, overrides: list[tuple[str, str, Any]]) -> Any:
     for section, field_name, value in overrides:
         changed[section] = dataclasses.replace(changed[section], **{field_name: value})
         reasons[f"{section}.{field_name}"] = f"--override of preset {preset.name}"
-        tags.append(f"{section}.{field_name}={value}")
+        shown = ",".join(map(str, value)) if isinstance(value, tuple) else value
+        tags.append(f"{section}.{field_name}={shown}")
     changed.update(name="+".join([preset.name, *tags]), reasons=reasons,
                    summary=f"{preset.name} with " + ", ".join(tags))
     return type(preset)(**changed)

@@ -75,18 +75,23 @@ def test_an_override_makes_a_named_variant_and_a_bad_one_is_one_line(tmp_path, c
     out = tmp_path / "v"
     assert legged_leg_failure.main(["--out", str(out), "--preset", "selective", "--override",
                                     "ga.elite=3", "--override", "qdsega.temperature=2",
+                                    "--override", "legged.heading_bins_deg=-45,-5,5,45",
                                     "--generations-before", "2", "--generations-after", "1",
                                     "--trials", "50", "--quiet"]) == 0
     config = json.loads((out / "config.json").read_text())
-    assert config["preset"]["name"] == "selective+ga.elite=3+qdsega.temperature=2.0"
+    assert config["preset"]["name"] == ("selective+ga.elite=3+qdsega.temperature=2.0"
+                                        "+legged.heading_bins_deg=-45.0,-5.0,5.0,45.0")
     assert config["ga"]["elite"] == 3 and config["qdsega"]["temperature"] == 2.0
+    assert config["legged"]["heading_bins_deg"] == [-45.0, -5.0, 5.0, 45.0]
     assert config["preset"]["reasons"]["ga.elite"] == "--override of preset selective"
     for bad, message in (("ga.nope=1", "expected section.field=value"),
                          ("ga.elite=x", "ga.elite takes a int"),
                          ("ga.elite=500", "elite must be in"),
                          ("ga.evolve=maybe", "ga.evolve takes a bool"),
                          ("legged.lateral_weight=nan", "takes a float"),
-                         ("legged.heading_bins_deg=1", "sets numbers, flags and names only"),
+                         ("legged.heading_bins_deg=1", "takes 4 comma-separated floats"),
+                         ("legged.heading_bins_deg=-45,5,-5,45", "4 increasing boundaries"),
+                         ("legged.heading_bins_deg=-45,-5,nan,45", "takes 4 comma-sep"),
                          ("qdsega.new_state_q=table_max", "needs keep_q")):
         with pytest.raises(SystemExit):
             legged_leg_failure.main(["--out", str(tmp_path / "bad"), "--override", bad])
