@@ -50,30 +50,75 @@ def boltzmann_choice(q_row: np.ndarray, temperature: float, rng: np.random.Gener
 
 
 @njit(cache=True)
-def q_update(
-    q: np.ndarray, s: int, e: int, a: int, reward: float, s2: int, e2: int, terminal: bool,
-    alpha: float, gamma: float,
-) -> None:
-    """Equation (1): Q(s,a) <- (1 - alpha) Q(s,a) + alpha (r + gamma max_a' Q(s',a')).
+def boltzmann_weights(q: np.ndarray, temperature: float, top: np.ndarray,
+                      weight: np.ndarray) -> None:
+    """Fill the Boltzmann cache of ``q`` ``(n_states, n_exterior, n_actions)``: ``top[s, e]``
+    the row's max and ``weight[s, e, a] = exp((Q(s, e, a) - top) / T)``, the very numbers
+    ``boltzmann_choice`` computes, so choices from the cache are the same bit for bit."""
+    for s in range(q.shape[0]):
+        for e in range(q.shape[1]):
+            _refresh_row(q, s, e, temperature, top, weight)
+
+
+@njit(cache=True)
+def _refresh_row(q, s, e, temperature, top, weight):
+    row = q[s, e]
+    t = row.max()
+    top[s, e] = t
+    for i in range(row.shape[0]):
+        weight[s, e, i] = np.exp((row[i] - t) / temperature)
+
+
+@njit(cache=True)
+def cached_boltzmann_choice(weight_row: np.ndarray, cumulative: np.ndarray,
+                            rng: np.random.Generator) -> int:
+    """``boltzmann_choice`` from the row's cached weights (same sums, same order, same pick)."""
+    n = weight_row.shape[0]
+    total = 0.0
+    for i in range(n):
+        total += weight_row[i]
+        cumulative[i] = total
+    u = rng.random() * total
+    for i in range(n):
+        if u < cumulative[i]:
+            return i
+    return n - 1
+
+
+@njit(cache=True)
+def cached_q_update(q, s, e, a, reward, s2, e2, terminal, alpha, gamma, temperature, top,
+                    weight):
+    """Equation (1): Q(s,a) <- (1 - alpha) Q(s,a) + alpha (r + gamma max_a' Q(s',a')), and the
+    Boltzmann cache kept in step: one weight changes unless the row's max does, and then the
+    row is refreshed.
 
     A terminal step (goal, penalty) has no successor: its target is the reward alone.
     """
     target = reward
     if not terminal:
-        target += gamma * q[s2, e2].max()
-    q[s, e, a] = (1.0 - alpha) * q[s, e, a] + alpha * target
+        target += gamma * top[s2, e2]  # the row's max, as q[s2, e2].max()
+    old = q[s, e, a]
+    new = (1.0 - alpha) * old + alpha * target
+    q[s, e, a] = new
+    if new > top[s, e] or (old == top[s, e] and new < old):
+        _refresh_row(q, s, e, temperature, top, weight)
+    else:
+        weight[s, e, a] = np.exp((new - top[s, e]) / temperature)
 
 
 @njit  # not cached: numba cannot cache functions that take kernels as arguments
 def _run_trials(
     step, reset, data, q, visits, uses, outcome_counts, outcome_steps, reason_counts, next_state,
-    initial, n_trials, max_steps, alpha, gamma, temperature, env, rng, cursor, acc,
+    initial, n_trials, max_steps, alpha, gamma, temperature, env, rng, cursor, acc, top, weight,
+    cumulative,
 ):
     """The trial loop; returns True when it stopped at a transition the task must provide.
 
     ``cursor`` = [trial, steps so far in it, s, e, pending action or -1] and ``acc`` =
     [total reward, total steps] carry the loop's state across such stops, so that a resumed
-    loop draws exactly the random numbers an uninterrupted one would.
+    loop draws exactly the random numbers an uninterrupted one would. ``top`` and ``weight``
+    are the Boltzmann cache of ``q`` (``boltzmann_weights``): an action choice then costs
+    additions instead of one exp per action.
     """
     while cursor[0] < n_trials:
         if cursor[1] == 0 and cursor[4] < 0:  # a new trial
@@ -83,7 +128,8 @@ def _run_trials(
         while cursor[1] < max_steps:
             s = cursor[2]
             e = cursor[3]
-            a = cursor[4] if cursor[4] >= 0 else boltzmann_choice(q[s, e], temperature, rng)
+            a = cursor[4] if cursor[4] >= 0 else cached_boltzmann_choice(weight[s, e],
+                                                                         cumulative, rng)
             s2 = next_state[a]
             reward, code, e2, reason = step(data, s, a, s2, env, rng)
             if code == MISSING:
@@ -92,7 +138,8 @@ def _run_trials(
             cursor[4] = -1
             reason_counts[reason] += 1
             terminal = code != CONTINUE
-            q_update(q, s, e, a, reward, s2, e2, terminal, alpha, gamma)
+            cached_q_update(q, s, e, a, reward, s2, e2, terminal, alpha, gamma, temperature,
+                            top, weight)
             visits[s, e] += 1
             uses[a] += 1
             acc[0] += reward
@@ -166,9 +213,13 @@ def run_trials(
     env = np.zeros(env_size)
     cursor = np.array([0, 0, initial, 0, -1], dtype=np.int64)
     acc = np.zeros(2)
+    top = np.empty((n_states, n_ext))
+    weight = np.empty(q.shape)
+    boltzmann_weights(q, temperature, top, weight)  # q changes only in the loop from here
+    cumulative = np.empty(n_actions)
     while _run_trials(step, reset, data, q, visits, uses, counts, steps, reasons, next_state,
                       initial, n_trials, max_steps, alpha, gamma, temperature, env, rng, cursor,
-                      acc):
+                      acc, top, weight, cumulative):
         if provide is None:
             raise RuntimeError("a step kernel asked for a transition and no provider was given")
         data = provide(data, int(cursor[2]), int(cursor[4]))

@@ -98,3 +98,33 @@ def test_transitions_computed_on_first_use_give_the_same_learning():
     np.testing.assert_array_equal(results[0][0], results[1][0])
     assert results[0][1:4] == results[1][1:4]
     assert results[0][4] == 0 and 0 < results[1][4] <= 6  # each pair asked for once
+
+
+def _reference_trials(q, n_trials, max_steps, alpha, gamma, temperature, rng):
+    """The trial loop written out: every choice recomputes its exps (boltzmann_choice),
+    every update is (1) as printed."""
+    for _ in range(n_trials):
+        s = 0
+        for _ in range(max_steps):
+            a = boltzmann_choice(q[s, 0], temperature, rng)
+            reward, code, s2 = REWARD[s, a], CODE[s, a], NEXT[a]
+            target = reward if code != 0 else reward + gamma * q[s2, 0].max()
+            q[s, 0, a] = (1.0 - alpha) * q[s, 0, a] + alpha * target
+            if code != 0:
+                break
+            s = s2
+
+
+def test_the_boltzmann_cache_chooses_and_learns_as_recomputed_exps_do():
+    # the compiled loop keeps exp((Q - max) / T) per row and refreshes a row only when its
+    # max changes: Q and the generator must end bit for bit where the written-out loop does,
+    # from a table at zero (maxima rise) and an optimistic one (maxima fall)
+    for temperature, start in ((0.3, 0.0), (3.0, 0.0), (float("inf"), 0.0), (1.0, 20.0)):
+        cached, plain = np.full((3, 1, 3), start), np.full((3, 1, 3), start)
+        rng_c, rng_p = np.random.default_rng(5), np.random.default_rng(5)
+        run_trials(KERNELS, (REWARD, CODE), cached, NEXT, initial=0, n_trials=400,
+                   max_steps=30, alpha=0.5, gamma=0.9, temperature=temperature, env_size=1,
+                   rng=rng_c)
+        _reference_trials(plain, 400, 30, 0.5, 0.9, temperature, rng_p)
+        np.testing.assert_array_equal(cached, plain)
+        assert rng_c.random() == rng_p.random()

@@ -81,35 +81,47 @@ def support_stable(states: np.ndarray, broken: np.ndarray, config: LeggedConfig)
 def side_forces(before: np.ndarray, after: np.ndarray, side: np.ndarray, broken: np.ndarray,
                 u: float, v: float) -> tuple[float, float]:
     """(F^l, F^r) of (7)-(9) for the leg states before and after a step (states 1-4)."""
-    n12 = np.zeros(2)
-    n21 = np.zeros(2)
-    n11 = np.zeros(2)
-    n22 = np.zeros(2)
+    # the counts n_ij of each side in scalars, not arrays: this runs every learning step
+    n12_l = n21_l = n11_l = n22_l = 0.0
+    n12_r = n21_r = n11_r = n22_r = 0.0
     for leg in range(before.shape[0]):
         if broken[leg]:
             continue
         i = before[leg]
         j = after[leg]
-        s = side[leg]
+        right = side[leg] == 1
         if i == 1 and j == 2:
-            n12[s] += 1
+            if right:
+                n12_r += 1.0
+            else:
+                n12_l += 1.0
         elif i == 2 and j == 1:
-            n21[s] += 1
+            if right:
+                n21_r += 1.0
+            else:
+                n21_l += 1.0
         elif i == 1 and j == 1:
-            n11[s] += 1
+            if right:
+                n11_r += 1.0
+            else:
+                n11_l += 1.0
         elif i == 2 and j == 2:
-            n22[s] += 1
-    out = np.zeros(2)
-    for s in range(2):
-        f_drv = u * (n12[s] - n21[s])  # (7)
-        f_res = v * (n11[s] + n22[s])  # (8)
-        if abs(f_drv) <= f_res:  # (9)
-            out[s] = 0.0
-        elif f_drv > f_res:
-            out[s] = f_drv - f_res
-        else:
-            out[s] = f_drv + f_res
-    return out[0], out[1]
+            if right:
+                n22_r += 1.0
+            else:
+                n22_l += 1.0
+    return (_side_force(u * (n12_l - n21_l), v * (n11_l + n22_l)),  # (7), (8)
+            _side_force(u * (n12_r - n21_r), v * (n11_r + n22_r)))
+
+
+@njit(cache=True)
+def _side_force(f_drv: float, f_res: float) -> float:
+    """(9): the standing legs hold the side unless its drive exceeds their resistance."""
+    if abs(f_drv) <= f_res:
+        return 0.0
+    if f_drv > f_res:
+        return f_drv - f_res
+    return f_drv + f_res
 
 
 @njit(cache=True)
