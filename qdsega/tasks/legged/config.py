@@ -77,8 +77,17 @@ class LeggedConfig:
         (-45.0, -15.0, 15.0, 45.0), "paper: 'from -45 to 45 deg each 30 deg': three 30-deg "
         "states in [-45, 45) by the light's bearing, the fourth state for |bearing| >= 45",
         paper=True)
+    heading_states: str = choice(
+        "outside", "how the four states read heading_bins_deg: 'outside' = three states "
+        "between its boundaries and the fourth for both sides beyond them (the reading of "
+        "the paper preset); 'centred' = four 30-deg states centred on its four angles, "
+        "bounded at their midpoints (-30, 0, 30) and open beyond: each side of straight "
+        "ahead is a state, and a robot turned far still knows which way")
 
     def __post_init__(self) -> None:
+        if self.heading_states not in ("outside", "centred"):
+            raise ValueError(f"heading_states must be 'outside' or 'centred', got "
+                             f"{self.heading_states!r}")
         if self.u <= 0 or self.v < 0 or self.c_u <= 0 or self.c_theta < 0:
             raise ValueError("u, c_u must be > 0 and v, c_theta >= 0")
         if self.initial_leg_state not in (1, 2, 3, 4):

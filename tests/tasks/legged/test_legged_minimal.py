@@ -161,6 +161,18 @@ def test_heading_states(theta_deg, expected):
     assert observe_bearing(data, np.array([0.0, 0.0, math.radians(theta_deg)])) == expected
 
 
+@pytest.mark.parametrize("theta_deg, expected", [
+    (0.0, 2), (-1.0, 2), (1.0, 1), (29.0, 1), (31.0, 0), (170.0, 0), (-29.0, 2), (-31.0, 3),
+    (-170.0, 3),
+])
+def test_centred_heading_states_tell_the_sides_apart(theta_deg, expected):
+    # 'centred': states centred on -45, -15, 15, 45 deg of bearing, split at -30, 0, 30 and
+    # open beyond, so a robot turned left (bearing < 0) is never in a right-turned state
+    config = dataclasses.replace(CFG, heading_states="centred")
+    data = kernel_data(LeggedMinimalTask(config, ()), np.ones((2, 12), dtype=np.int64))
+    assert observe_bearing(data, np.array([0.0, 0.0, math.radians(theta_deg)])) == expected
+
+
 @pytest.mark.parametrize("broken", [(), (1, 3), (2,), (1, 2), (5, 6, 9)])
 def test_scripted_gait_reaches_the_bound(broken):
     task = LeggedMinimalTask(CFG, broken)
