@@ -201,7 +201,10 @@ def parse_override(text: str, preset: Any) -> tuple[str, str, Any]:
     current = getattr(sections[section], field_name)
     kind = type(current)
     if kind is tuple:
-        return section, field_name, _parse_numbers(name, raw, current)
+        annotation = next(f.type for f in dataclasses.fields(sections[section])
+                          if f.name == field_name)
+        return section, field_name, _parse_numbers(name, raw, current,
+                                                   any_length="..." in str(annotation))
     if kind not in (bool, int, float, str):
         raise ValueError(f"{name} is a {kind.__name__}: --override sets numbers, tuples of "
                          "numbers, flags and names only")
@@ -219,8 +222,9 @@ def parse_override(text: str, preset: Any) -> tuple[str, str, Any]:
     return section, field_name, value
 
 
-def _parse_numbers(name: str, raw: str, current: tuple) -> tuple:
-    """``"a,b,c"`` -> a tuple of as many numbers as ``current`` holds, of its elements' type."""
+def _parse_numbers(name: str, raw: str, current: tuple, *, any_length: bool) -> tuple:
+    """``"a,b,c"`` -> a tuple of numbers of ``current``'s elements' type, as many as it holds
+    unless the field is ``tuple[T, ...]`` (``any_length``; its config checks the count)."""
     kinds = {type(v) for v in current}
     if not current or not kinds <= {int, float}:
         raise ValueError(f"{name} is not a tuple of numbers: --override cannot set it")
@@ -229,9 +233,10 @@ def _parse_numbers(name: str, raw: str, current: tuple) -> tuple:
         value = tuple(kind(v) for v in raw.split(","))
     except ValueError:
         value = ()
-    if len(value) != len(current) or any(math.isnan(v) for v in value):
-        raise ValueError(f"{name} takes {len(current)} comma-separated {kind.__name__}s, "
-                         f"got {raw!r}")
+    count = "" if any_length else f"{len(current)} "
+    if (not value or (not any_length and len(value) != len(current))
+            or any(math.isnan(v) for v in value)):
+        raise ValueError(f"{name} takes {count}comma-separated {kind.__name__}s, got {raw!r}")
     return value
 
 

@@ -89,9 +89,10 @@ def test_an_override_makes_a_named_variant_and_a_bad_one_is_one_line(tmp_path, c
                          ("ga.elite=500", "elite must be in"),
                          ("ga.evolve=maybe", "ga.evolve takes a bool"),
                          ("legged.lateral_weight=nan", "takes a float"),
-                         ("legged.heading_bins_deg=1", "takes 4 comma-separated floats"),
-                         ("legged.heading_bins_deg=-45,5,-5,45", "4 increasing boundaries"),
-                         ("legged.heading_bins_deg=-45,-5,nan,45", "takes 4 comma-sep"),
+                         ("legged.heading_bins_deg=1", "at least 2 increasing angles"),
+                         ("legged.heading_bins_deg=-45,5,-5,45", "at least 2 increasing"),
+                         ("legged.heading_bins_deg=-45,-5,nan,45", "takes comma-separated"),
+                         ("legged.heading_bins_deg=-45,,45", "takes comma-separated"),
                          ("qdsega.new_state_q=table_max", "needs keep_q")):
         with pytest.raises(SystemExit):
             legged_leg_failure.main(["--out", str(tmp_path / "bad"), "--override", bad])

@@ -78,11 +78,12 @@ class LeggedConfig:
         "states in [-45, 45) by the light's bearing, the fourth state for |bearing| >= 45",
         paper=True)
     heading_states: str = choice(
-        "outside", "how the four states read heading_bins_deg: 'outside' = three states "
-        "between its boundaries and the fourth for both sides beyond them (the reading of "
-        "the paper preset); 'centred' = four 30-deg states centred on its four angles, "
-        "bounded at their midpoints (-30, 0, 30) and open beyond: each side of straight "
-        "ahead is a state, and a robot turned far still knows which way")
+        "outside", "how the exterior states read heading_bins_deg (one state per value): "
+        "'outside' = a state between each two neighbouring boundaries and the last for both "
+        "sides beyond them (the reading of every preset but `straight`); 'centred' = states "
+        "centred on the values, bounded at their midpoints (the paper's four: -30, 0, 30) "
+        "and open beyond: each side of straight ahead is a state, and a robot turned far "
+        "still knows which way")
 
     def __post_init__(self) -> None:
         if self.heading_states not in ("outside", "centred"):
@@ -92,9 +93,9 @@ class LeggedConfig:
             raise ValueError("u, c_u must be > 0 and v, c_theta >= 0")
         if self.initial_leg_state not in (1, 2, 3, 4):
             raise ValueError(f"initial_leg_state must be 1-4, got {self.initial_leg_state}")
-        if len(self.heading_bins_deg) != 4 or list(self.heading_bins_deg) != sorted(
-                self.heading_bins_deg):
-            raise ValueError("heading_bins_deg must be 4 increasing boundaries")
+        bins = self.heading_bins_deg
+        if len(bins) < 2 or any(b >= c for b, c in zip(bins, bins[1:], strict=False)):
+            raise ValueError("heading_bins_deg must be at least 2 increasing angles")
 
     @property
     def n_exterior(self) -> int:

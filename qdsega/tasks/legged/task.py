@@ -31,14 +31,15 @@ class LeggedParams(NamedTuple):
     tumble_penalty: float
     reward_scale: float
     lateral_weight: float
-    heading_bins: np.ndarray  # (4,) bearing boundaries [rad]: states 0-2 between, 3 beyond
-    heading_open: bool  # states 0-3 split at heading_bins[0:3], the outer two open-ended
+    heading_bins: np.ndarray  # (n,) bearing boundaries [rad]: a state between two, the
+    # last beyond both ends; or, heading_open, (n - 1,) splits of n open-ended states
+    heading_open: bool
 
 
 def legged_params(config: LeggedConfig) -> LeggedParams:
     bins = np.radians(config.heading_bins_deg)
-    if config.heading_states == "centred":  # the four angles are the states' centres
-        bins = np.append(0.5 * (bins[:-1] + bins[1:]), np.inf)
+    if config.heading_states == "centred":  # the angles are the states' centres
+        bins = 0.5 * (bins[:-1] + bins[1:])
     return LeggedParams(config.light_distance, config.tumble_penalty, config.reward_scale,
                         config.lateral_weight, bins, config.heading_states == "centred")
 
@@ -64,22 +65,18 @@ def observe_bearing(data, env):
     bins = prm.heading_bins
     bearing = math.atan2(-env[1], prm.light_distance - env[0]) - env[2]
     bearing = (bearing + np.pi) % (2.0 * np.pi) - np.pi  # wrap to [-pi, pi)
-    if prm.heading_open:  # LeggedConfig.heading_states == "centred"
-        if bearing < bins[0]:
-            return 0
-        if bearing < bins[1]:
-            return 1
-        if bearing < bins[2]:
-            return 2
-        return 3
-    if bearing < bins[0] or bearing >= bins[3]:
-        return 3
-    if bearing < bins[1]:
-        return 0
-    if bearing < bins[2]:
-        return 1
-    return 2
-
+    n = bins.shape[0]
+    if prm.heading_open:  # LeggedConfig.heading_states == "centred": n + 1 states
+        state = 0
+        while state < n and bearing >= bins[state]:
+            state += 1
+        return state
+    if bearing < bins[0] or bearing >= bins[n - 1]:
+        return n - 1  # beyond both ends
+    state = 0
+    while bearing >= bins[state + 1]:
+        state += 1
+    return state
 
 @njit(cache=True)
 def reset_pose(data, env, rng):

@@ -173,6 +173,25 @@ def test_centred_heading_states_tell_the_sides_apart(theta_deg, expected):
     assert observe_bearing(data, np.array([0.0, 0.0, math.radians(theta_deg)])) == expected
 
 
+@pytest.mark.parametrize("reading, centres, theta_deg, expected", [
+    ("centred", (-20.0, -6.0, -2.0, 2.0, 6.0, 20.0), 0.0, 3),
+    ("centred", (-20.0, -6.0, -2.0, 2.0, 6.0, 20.0), 3.0, 2),  # bearing -3: in [-4, 0)
+    ("centred", (-20.0, -6.0, -2.0, 2.0, 6.0, 20.0), 5.0, 1),
+    ("centred", (-20.0, -6.0, -2.0, 2.0, 6.0, 20.0), -90.0, 5),
+    ("centred", (-20.0, -6.0, -2.0, 2.0, 6.0, 20.0), 14.0, 0),
+    ("outside", (-10.0, 0.0, 10.0), -5.0, 1),  # bearing 5: between 0 and 10
+    ("outside", (-10.0, 0.0, 10.0), 5.0, 0),
+    ("outside", (-10.0, 0.0, 10.0), 50.0, 2),
+])
+def test_any_number_of_heading_states(reading, centres, theta_deg, expected):
+    # one exterior state per angle of heading_bins_deg, whichever reading
+    config = dataclasses.replace(CFG, heading_states=reading, heading_bins_deg=centres)
+    task = LeggedMinimalTask(config, ())
+    assert task.n_exterior == len(centres)
+    data = kernel_data(task, np.ones((2, 12), dtype=np.int64))
+    assert observe_bearing(data, np.array([0.0, 0.0, math.radians(theta_deg)])) == expected
+
+
 @pytest.mark.parametrize("broken", [(), (1, 3), (2,), (1, 2), (5, 6, 9)])
 def test_scripted_gait_reaches_the_bound(broken):
     task = LeggedMinimalTask(CFG, broken)
