@@ -172,12 +172,41 @@ def summarise_run(path: Path, preset: str, seed: int) -> dict[str, Any]:
         episode = read_json(path / "episodes" / f"gen{last:03d}.json")
         leg2, leg8, others = legs_2_and_8_drives(episode["leg_states"], episode["broken_legs"])
         out.update({"drives_leg2": leg2, "drives_leg8": leg8, "drives_others_mean": others})
+    if last > before:  # what the reward asks of the last action set (ceiling.py)
+        out[f"policy_{last}"], out[f"policy_drift_{last}"] = optimal_policy_columns(path)
     if "ceiling_ratio" in end:
         for g in sorted({before, last}):
             value = by_gen[g]["ceiling_ratio"]
             out[f"ceiling_{g}"] = float(value) if value != "" else float("nan")
             out[f"family_copies_{g}"] = by_gen[g]["family_copies"]
     return out
+
+
+def optimal_policy_columns(path: Path) -> tuple[float, float]:
+    """``(ratio, drift)`` of the trial a learner that knew its heading exactly would walk
+    with the run's last action set (``ceiling.optimal_policy_trial``: the optimum of the
+    discounted return of (17) under the run's reward and gamma); NaN where the model's
+    moments are not whole units (the calibrated model)."""
+    from qdsega.subset import build_closed_subset
+    from qdsega.tasks.legged.ceiling import optimal_policy_trial
+    from qdsega.tasks.legged.config import LeggedConfig
+    from qdsega.tasks.legged.task import LeggedTask
+
+    config = read_json(path / CONFIG)
+    legged_fields = {k: tuple(v) if isinstance(v, list) else v
+                     for k, v in config["legged"].items()}
+    if config["experiment_config"]["minimal_model"] != "svinin":
+        return float("nan"), float("nan")
+    steps = int(config["qdsega"]["max_steps_per_trial"])
+    task = LeggedTask.minimal(LeggedConfig(**legged_fields),
+                              tuple(config["experiment_config"]["broken_legs"]),
+                              evaluation_steps=steps)
+    with np.load(path / "checkpoint.npz") as saved:
+        actions = saved["mem_actions"]  # the last generation's action set
+    subset = build_closed_subset(actions, task.initial_state, task.reach)
+    per_step, drift = optimal_policy_trial(task, subset, steps,
+                                           gamma=float(config["qdsega"]["gamma"]))
+    return per_step / task.optimal_distance_per_step(), drift
 
 
 def bootstrap_interval(values: np.ndarray, *, seed: int = 0) -> tuple[float, float]:

@@ -87,3 +87,75 @@ def best_distance_per_step(task: LeggedTask, subset: ClosedSubset, n_steps: int)
     k_max = int(np.abs(turn).max()) * n_steps
     cos_k = np.cos(np.arange(-k_max, k_max + 1) * cfg.c_theta * cfg.u)
     return float(_best_x(du, turn, falls, subset.next_state, cos_k, k_max, n_steps)) / n_steps
+
+
+@njit(cache=True)
+def _optimal_policy(du, turn, falls, next_state, c_theta, k_max, gamma, reward_scale,
+                    lateral_weight, tumble_penalty, tol):
+    """Value iteration of the discounted return of (17) over (leg state, heading k),
+    ``|k| <= k_max`` (clipped beyond); returns the greedy action of every (state, k)."""
+    n_s, n_a = du.shape
+    width = 2 * k_max + 1
+    cos_k = np.cos((np.arange(width) - k_max) * c_theta)
+    sin_k = np.abs(np.sin((np.arange(width) - k_max) * c_theta))
+    value = np.zeros((n_s, width))
+    policy = np.zeros((n_s, width), dtype=np.int64)
+    while True:
+        change = 0.0
+        new = np.empty((n_s, width))
+        for s in range(n_s):
+            for ki in range(width):
+                best = -np.inf
+                for a in range(n_a):
+                    if falls[a]:
+                        g = tumble_penalty  # the trial ends (1) with the penalty alone
+                    else:
+                        k2 = min(max(ki + turn[s, a], 0), width - 1)
+                        g = (reward_scale * du[s, a] * cos_k[ki]
+                             - lateral_weight * abs(du[s, a]) * sin_k[ki]
+                             + gamma * value[next_state[a], k2])
+                    if g > best:
+                        best = g
+                        policy[s, ki] = a
+                new[s, ki] = best
+                change = max(change, abs(best - value[s, ki]))
+        value = new
+        if change < tol:
+            return policy
+
+
+def optimal_policy_trial(task: LeggedTask, subset: ClosedSubset, n_steps: int, *,
+                         gamma: float) -> tuple[float, float]:
+    """What a learner that knew the heading exactly would walk with ``subset``'s actions:
+    ``(x / n_steps, |y| / x)`` of the trial that follows the optimal policy of the
+    discounted return of (17) (``gamma`` as in (1), the light at infinity on +x, so that a
+    step pays ``scale du cos(theta) - lateral_weight |du sin(theta)|``), found by value
+    iteration over (leg state, heading). Q-learning's fixed point, were the exterior state
+    the exact heading: if this trial drifts, the reward asks for the drift.
+
+    Raises:
+        ValueError: moments not whole multiples of ``u`` (see ``best_distance_per_step``).
+    """
+    cfg = task.config
+    states = subset.states + 1
+    du, moment = _pair_tables(states, subset.next_state, task.side, task.broken, cfg.u, cfg.v,
+                              cfg.c_u)
+    turn = np.rint(moment).astype(np.int64)
+    if not np.allclose(turn, moment, rtol=0.0, atol=1e-9):
+        raise ValueError("the optimal policy needs moments that are whole multiples of u "
+                         "(v / u whole in (7), (8))")
+    falls = ~support_stable(states[subset.next_state], task.broken, cfg)
+    step = cfg.c_theta * cfg.u
+    k_max = int(np.ceil(2.0 * np.pi / step))  # a full turn either way
+    policy = _optimal_policy(du, turn, falls, subset.next_state, step, k_max, gamma,
+                             cfg.reward_scale, cfg.lateral_weight, cfg.tumble_penalty, 1e-9)
+    s, k, x, y = 0, 0, 0.0, 0.0
+    for _ in range(n_steps):
+        a = policy[s, k + k_max]
+        x += du[s, a] * np.cos(k * step)
+        y += du[s, a] * np.sin(k * step)
+        if falls[a]:
+            break
+        k = min(max(k + turn[s, a], -k_max), k_max)
+        s = subset.next_state[a]
+    return x / n_steps, abs(y) / x if x > 0 else float("nan")

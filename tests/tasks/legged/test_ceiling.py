@@ -54,3 +54,42 @@ def test_a_model_with_fractional_moments_is_refused():
     genes = np.random.default_rng(0).integers(0, 4, size=(20, 12))
     with pytest.raises(ValueError, match="whole multiples of u"):
         best_distance_per_step(task, _subset(task, genes), 5)
+
+
+def test_the_optimal_policy_walks_the_optimal_gait_straight():
+    from qdsega.tasks.legged.ceiling import optimal_policy_trial
+
+    task = LeggedTask.minimal(LeggedConfig(), (), evaluation_steps=30)
+    gait = scripted_gait(task)
+    walked = simulate(task, gait)["poses"][-1, 0] / 30
+    per_step, drift = optimal_policy_trial(task, _subset(task, np.unique(gait - 1, axis=0)), 30,
+                                           gamma=0.9)
+    assert per_step == pytest.approx(walked, abs=1e-12) and drift == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_myopic_optimal_policy_takes_the_best_next_step():
+    """gamma = 0: each step of the trial is the action of the highest reward (17) (the light
+    at infinity), a tumble paying the penalty alone; checked step by step by simulation."""
+    from qdsega.tasks.legged.ceiling import optimal_policy_trial
+
+    cfg = LeggedConfig(lateral_weight=20.0)
+    task = LeggedTask.minimal(cfg, (1, 3), evaluation_steps=6)
+    rng = np.random.default_rng(4)  # a set whose myopic walk turns (drift 0.2)
+    subset = _subset(task, rng.integers(0, 4, size=(12, 12)))
+    chosen: list[int] = []
+    for _ in range(6):
+        rewards = []
+        for a in range(subset.n_actions):
+            run = simulate(task, subset.actions[chosen + [a]] + 1)
+            (x0, y0, _), (x1, y1, _) = run["poses"][-2], run["poses"][-1]
+            tumbled = run["tumbled_at"] is not None
+            rewards.append(cfg.tumble_penalty if tumbled else
+                           cfg.reward_scale * (x1 - x0) - cfg.lateral_weight * abs(y1 - y0))
+        chosen.append(int(np.argmax(rewards)))
+        if max(rewards) == cfg.tumble_penalty:
+            break
+    run = simulate(task, subset.actions[chosen] + 1)
+    x, y = run["poses"][-1, 0], run["poses"][-1, 1]
+    per_step, drift = optimal_policy_trial(task, subset, 6, gamma=0.0)
+    assert per_step == pytest.approx(x / 6, abs=1e-12)
+    assert drift == pytest.approx(abs(y) / x, abs=1e-12) and drift > 0.1
