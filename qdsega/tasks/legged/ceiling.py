@@ -67,13 +67,15 @@ def _best_x(du, turn, falls, next_state, cos_k, k_max, n_steps):
     return value[0, k_max]
 
 
-def best_distance_per_step(task: LeggedTask, subset: ClosedSubset, n_steps: int) -> float:
-    """The largest x / ``n_steps`` any sequence of ``subset``'s actions reaches on the
-    minimal model from the initial stance (module docstring).
+def step_tables(task: LeggedTask, subset: ClosedSubset
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every step of ``subset`` on the minimal model: forward move ``c_u F`` (12) and turn in
+    whole units of ``c_theta u`` (11), ``(n_states, n_actions)`` each, and whether the
+    action's stance tumbles, ``(n_actions,)``.
 
     Raises:
-        ValueError: a moment of the task's model is not a whole multiple of ``u`` (e.g. the
-            calibrated model, ``v / u`` not whole).
+        ValueError: a moment is not a whole multiple of ``u`` (e.g. the calibrated model,
+            ``v / u`` not whole): the heading is then no whole number of units.
     """
     cfg = task.config
     states = subset.states + 1
@@ -84,6 +86,19 @@ def best_distance_per_step(task: LeggedTask, subset: ClosedSubset, n_steps: int)
         raise ValueError("the structure ceiling needs moments that are whole multiples of u "
                          "(v / u whole in (7), (8))")
     falls = ~support_stable(states[subset.next_state], task.broken, cfg)
+    return du, turn, falls
+
+
+def best_distance_per_step(task: LeggedTask, subset: ClosedSubset, n_steps: int) -> float:
+    """The largest x / ``n_steps`` any sequence of ``subset``'s actions reaches on the
+    minimal model from the initial stance (module docstring).
+
+    Raises:
+        ValueError: a moment of the task's model is not a whole multiple of ``u`` (e.g. the
+            calibrated model, ``v / u`` not whole).
+    """
+    cfg = task.config
+    du, turn, falls = step_tables(task, subset)
     k_max = int(np.abs(turn).max()) * n_steps
     cos_k = np.cos(np.arange(-k_max, k_max + 1) * cfg.c_theta * cfg.u)
     return float(_best_x(du, turn, falls, subset.next_state, cos_k, k_max, n_steps)) / n_steps
@@ -134,17 +149,10 @@ def optimal_policy_trial(task: LeggedTask, subset: ClosedSubset, n_steps: int, *
     the exact heading: if this trial drifts, the reward asks for the drift.
 
     Raises:
-        ValueError: moments not whole multiples of ``u`` (see ``best_distance_per_step``).
+        ValueError: moments not whole multiples of ``u`` (``step_tables``).
     """
     cfg = task.config
-    states = subset.states + 1
-    du, moment = _pair_tables(states, subset.next_state, task.side, task.broken, cfg.u, cfg.v,
-                              cfg.c_u)
-    turn = np.rint(moment).astype(np.int64)
-    if not np.allclose(turn, moment, rtol=0.0, atol=1e-9):
-        raise ValueError("the optimal policy needs moments that are whole multiples of u "
-                         "(v / u whole in (7), (8))")
-    falls = ~support_stable(states[subset.next_state], task.broken, cfg)
+    du, turn, falls = step_tables(task, subset)
     step = cfg.c_theta * cfg.u
     k_max = int(np.ceil(2.0 * np.pi / step))  # a full turn either way
     policy = _optimal_policy(du, turn, falls, subset.next_state, step, k_max, gamma,
