@@ -278,3 +278,10 @@ def _best_mean_side_force(n: int, u: float, v: float) -> float:
 def test_a_side_gives_at_most_n_u_over_3_per_step(n, v):
     # the bound's core claim, checked against an exhaustive search of one side's gaits
     assert _best_mean_side_force(n, 1.0, v) == pytest.approx(n / 3.0)
+
+
+def test_the_centred_preset_is_elitist_with_centred_heading_states_only():
+    elitist, centred = PRESETS["elitist"], PRESETS["centred"]
+    assert centred.qdsega == elitist.qdsega and centred.ga == elitist.ga
+    assert centred.legged == dataclasses.replace(elitist.legged, heading_states="centred")
+    assert set(centred.reasons) - set(elitist.reasons) == {"legged.heading_states"}
