@@ -185,27 +185,34 @@ def summarise_run(path: Path, preset: str, seed: int) -> dict[str, Any]:
 def optimal_policy_columns(path: Path) -> tuple[float, float]:
     """``(ratio, drift)`` of the trial a learner that knew its heading exactly would walk
     with the run's last action set (``ceiling.optimal_policy_trial``: the optimum of the
-    discounted return of (17) under the run's reward and gamma); NaN where the model's
-    moments are not whole units (the calibrated model)."""
+    discounted return of (17) under the run's reward and gamma); NaN where the run kept no
+    Q-table (its checkpoint then holds no action set: ``keep_q`` off, as in ``paper``) or
+    the model's moments are not whole units (e.g. the calibrated model)."""
     from qdsega.subset import build_closed_subset
     from qdsega.tasks.legged.ceiling import optimal_policy_trial
     from qdsega.tasks.legged.config import LeggedConfig
     from qdsega.tasks.legged.task import LeggedTask
 
+    unknown = float("nan"), float("nan")
     config = read_json(path / CONFIG)
     legged_fields = {k: tuple(v) if isinstance(v, list) else v
                      for k, v in config["legged"].items()}
     if config["experiment_config"]["minimal_model"] != "svinin":
-        return float("nan"), float("nan")
+        return unknown
     steps = int(config["qdsega"]["max_steps_per_trial"])
     task = LeggedTask.minimal(LeggedConfig(**legged_fields),
                               tuple(config["experiment_config"]["broken_legs"]),
                               evaluation_steps=steps)
     with np.load(path / "checkpoint.npz") as saved:
+        if "mem_actions" not in saved.files:
+            return unknown
         actions = saved["mem_actions"]  # the last generation's action set
     subset = build_closed_subset(actions, task.initial_state, task.reach)
-    per_step, drift = optimal_policy_trial(task, subset, steps,
-                                           gamma=float(config["qdsega"]["gamma"]))
+    try:
+        per_step, drift = optimal_policy_trial(task, subset, steps,
+                                               gamma=float(config["qdsega"]["gamma"]))
+    except ValueError:  # moments not whole units
+        return unknown
     return per_step / task.optimal_distance_per_step(), drift
 
 

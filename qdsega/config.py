@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -201,10 +202,9 @@ def parse_override(text: str, preset: Any) -> tuple[str, str, Any]:
     current = getattr(sections[section], field_name)
     kind = type(current)
     if kind is tuple:
-        annotation = next(f.type for f in dataclasses.fields(sections[section])
-                          if f.name == field_name)
-        return section, field_name, _parse_numbers(name, raw, current,
-                                                   any_length="..." in str(annotation))
+        annotation = typing.get_type_hints(type(sections[section]))[field_name]
+        return section, field_name, _parse_numbers(
+            name, raw, current, any_length=Ellipsis in typing.get_args(annotation))
     if kind not in (bool, int, float, str):
         raise ValueError(f"{name} is a {kind.__name__}: --override sets numbers, tuples of "
                          "numbers, flags and names only")
@@ -235,7 +235,7 @@ def _parse_numbers(name: str, raw: str, current: tuple, *, any_length: bool) -> 
         value = ()
     count = "" if any_length else f"{len(current)} "
     if (not value or (not any_length and len(value) != len(current))
-            or any(math.isnan(v) for v in value)):
+            or not all(math.isfinite(v) for v in value)):
         raise ValueError(f"{name} takes {count}comma-separated {kind.__name__}s, got {raw!r}")
     return value
 

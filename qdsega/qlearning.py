@@ -61,7 +61,8 @@ def boltzmann_weights(q: np.ndarray, temperature: float, top: np.ndarray,
 
 
 @njit(cache=True)
-def _refresh_row(q, s, e, temperature, top, weight):
+def _refresh_row(q: np.ndarray, s: int, e: int, temperature: float, top: np.ndarray,
+                 weight: np.ndarray) -> None:
     row = q[s, e]
     t = row.max()
     top[s, e] = t
@@ -86,8 +87,9 @@ def cached_boltzmann_choice(weight_row: np.ndarray, cumulative: np.ndarray,
 
 
 @njit(cache=True)
-def cached_q_update(q, s, e, a, reward, s2, e2, terminal, alpha, gamma, temperature, top,
-                    weight):
+def cached_q_update(q: np.ndarray, s: int, e: int, a: int, reward: float, s2: int, e2: int,
+                    terminal: bool, alpha: float, gamma: float, temperature: float,
+                    top: np.ndarray, weight: np.ndarray) -> None:
     """Equation (1): Q(s,a) <- (1 - alpha) Q(s,a) + alpha (r + gamma max_a' Q(s',a')), and the
     Boltzmann cache kept in step: one weight changes unless the row's max does, and then the
     row is refreshed.

@@ -35,6 +35,17 @@ def test_a_sweep_on_two_workers_equals_the_runs_by_hand(tmp_path):
         legged_sweep.main(["--out", str(out), "--seeds", "0-2", "--table", "selective"])
     rows = _columns(out / "sweep.csv", drop=())
     assert len(rows) == 2 and {r["meets_bar"] for r in rows} <= {"0", "1"}
+    # the optimal policy of the last action set (a kept Q-table saves it)
+    assert all(np.isfinite(float(r["policy_5"])) and float(r["policy_5"]) > 0 for r in rows)
+
+
+def test_a_run_without_a_kept_table_tabulates_without_the_optimal_policy(tmp_path):
+    out = tmp_path / "sweep"  # paper: keep_q off, so the checkpoint holds no action set
+    assert legged_sweep.main(["--out", str(out), "--presets", "paper", "--seeds", "0",
+                              "--jobs", "1", *SMALL]) == 0
+    (row,) = _columns(out / "sweep.csv", drop=())
+    assert row["policy_5"] == "nan" and row["policy_drift_5"] == "nan"
+    assert np.isfinite(float(row["ratio_4_5"]))
 
 
 def test_diagnosis_and_planting_add_columns_but_change_no_learning(tmp_path):

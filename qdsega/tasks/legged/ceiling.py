@@ -108,7 +108,8 @@ def best_distance_per_step(task: LeggedTask, subset: ClosedSubset, n_steps: int)
 def _optimal_policy(du, turn, falls, next_state, c_theta, k_max, gamma, reward_scale,
                     lateral_weight, tumble_penalty, tol):
     """Value iteration of the discounted return of (17) over (leg state, heading k),
-    ``|k| <= k_max`` (clipped beyond); returns the greedy action of every (state, k)."""
+    ``|k| <= k_max`` (clipped beyond); returns the optimal value and the greedy action of
+    every (state, k)."""
     n_s, n_a = du.shape
     width = 2 * k_max + 1
     cos_k = np.cos((np.arange(width) - k_max) * c_theta)
@@ -136,33 +137,57 @@ def _optimal_policy(du, turn, falls, next_state, c_theta, k_max, gamma, reward_s
                 change = max(change, abs(best - value[s, ki]))
         value = new
         if change < tol:
-            return policy
+            return value, policy
+
+
+def optimal_policy(task: LeggedTask, subset: ClosedSubset, *, gamma: float
+                   ) -> tuple[np.ndarray, np.ndarray, int]:
+    """The optimal policy of the discounted return of (17) for ``subset``'s actions, were the
+    heading known exactly: ``(value, policy, k_max)``, both ``(n_states, 2 k_max + 1)``
+    indexed by (leg state, ``k + k_max``) for the heading ``k c_theta u``.
+
+    The light is at infinity on +x, so a step from heading theta pays ``scale du cos(theta)
+    - lateral_weight |du sin(theta)|``; a tumbling step pays the penalty alone and ends the
+    trial; the step limit does not (as in the trial loop), so this is Q-learning's fixed
+    point (1) over exact headings. Found by value iteration; headings are clipped at a full
+    turn either way (``k_max``), which no trial of interest reaches.
+
+    Raises:
+        ValueError: moments not whole multiples of ``u`` (``step_tables``), or ``gamma``
+            outside [0, 1).
+    """
+    if not 0.0 <= gamma < 1.0:
+        raise ValueError(f"gamma must be in [0, 1), got {gamma}")
+    cfg = task.config
+    du, turn, falls = step_tables(task, subset)
+    step = cfg.c_theta * cfg.u
+    k_max = int(np.ceil(2.0 * np.pi / step)) if step > 0 else 0  # a full turn either way
+    value, policy = _optimal_policy(du, turn, falls, subset.next_state, step, k_max, gamma,
+                                    cfg.reward_scale, cfg.lateral_weight, cfg.tumble_penalty,
+                                    1e-9)
+    return value, policy, k_max
 
 
 def optimal_policy_trial(task: LeggedTask, subset: ClosedSubset, n_steps: int, *,
                          gamma: float) -> tuple[float, float]:
     """What a learner that knew the heading exactly would walk with ``subset``'s actions:
-    ``(x / n_steps, |y| / x)`` of the trial that follows the optimal policy of the
-    discounted return of (17) (``gamma`` as in (1), the light at infinity on +x, so that a
-    step pays ``scale du cos(theta) - lateral_weight |du sin(theta)|``), found by value
-    iteration over (leg state, heading). Q-learning's fixed point, were the exterior state
-    the exact heading: if this trial drifts, the reward asks for the drift.
+    ``(x / n_steps, |y| / x)`` of the ``n_steps`` trial from the initial stance that follows
+    ``optimal_policy`` (NaN drift if it does not move forward). If this trial drifts, the
+    reward asks for the drift; if the learned one drifts and this does not, the learning
+    misses it.
 
     Raises:
-        ValueError: moments not whole multiples of ``u`` (``step_tables``).
+        ValueError: as ``optimal_policy``.
     """
-    cfg = task.config
+    _, policy, k_max = optimal_policy(task, subset, gamma=gamma)
     du, turn, falls = step_tables(task, subset)
-    step = cfg.c_theta * cfg.u
-    k_max = int(np.ceil(2.0 * np.pi / step))  # a full turn either way
-    policy = _optimal_policy(du, turn, falls, subset.next_state, step, k_max, gamma,
-                             cfg.reward_scale, cfg.lateral_weight, cfg.tumble_penalty, 1e-9)
+    step = task.config.c_theta * task.config.u
     s, k, x, y = 0, 0, 0.0, 0.0
     for _ in range(n_steps):
         a = policy[s, k + k_max]
         x += du[s, a] * np.cos(k * step)
         y += du[s, a] * np.sin(k * step)
-        if falls[a]:
+        if falls[a]:  # it moves on the step that tumbles, as simulate() and the ceiling
             break
         k = min(max(k + turn[s, a], -k_max), k_max)
         s = subset.next_state[a]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Literal
 
 from qdsega.config import GAConfig, MinimalModel, QDSEGAConfig, choice
 
@@ -74,16 +75,16 @@ class LeggedConfig:
     initial_leg_state: int = choice(FORWARD_DOWN, "every leg forward and down at the start "
                                     "of a trial: a stable stance, ready to drive")
     heading_bins_deg: tuple[float, ...] = choice(
-        (-45.0, -15.0, 15.0, 45.0), "paper: 'from -45 to 45 deg each 30 deg': three 30-deg "
-        "states in [-45, 45) by the light's bearing, the fourth state for |bearing| >= 45",
+        (-45.0, -15.0, 15.0, 45.0), "paper: 'from -45 to 45 deg each 30 deg' (angles of the "
+        "light's bearing, one exterior state each; heading_states says how they are read)",
         paper=True)
-    heading_states: str = choice(
-        "outside", "how the exterior states read heading_bins_deg (one state per value): "
+    heading_states: Literal["outside", "centred"] = choice(
+        "outside", "how the exterior states read heading_bins_deg (one state per angle): "
         "'outside' = a state between each two neighbouring boundaries and the last for both "
-        "sides beyond them (the reading of every preset but `straight`); 'centred' = states "
-        "centred on the values, bounded at their midpoints (the paper's four: -30, 0, 30) "
-        "and open beyond: each side of straight ahead is a state, and a robot turned far "
-        "still knows which way")
+        "sides beyond them (the paper's four: [-45, -15), [-15, 15), [15, 45), |b| >= 45; "
+        "every preset but centred); 'centred' = states centred on the angles, bounded at "
+        "their midpoints (the paper's four: -30, 0, 30) and open beyond: each side of "
+        "straight ahead is a state, and a robot turned far still knows which way")
 
     def __post_init__(self) -> None:
         if self.heading_states not in ("outside", "centred"):

@@ -78,6 +78,7 @@ def observe_bearing(data, env):
         state += 1
     return state
 
+
 @njit(cache=True)
 def reset_pose(data, env, rng):
     """Every trial starts at the origin facing the light."""

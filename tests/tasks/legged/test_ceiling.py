@@ -93,3 +93,72 @@ def test_the_myopic_optimal_policy_takes_the_best_next_step():
     per_step, drift = optimal_policy_trial(task, subset, 6, gamma=0.0)
     assert per_step == pytest.approx(x / 6, abs=1e-12)
     assert drift == pytest.approx(abs(y) / x, abs=1e-12) and drift > 0.1
+
+
+def _best_discounted_return(task, subset, gamma, depth, state=0, theta=0.0):
+    """Brute force: the best discounted return of (17) (the light at infinity) over every
+    sequence of ``depth`` actions from leg state ``state`` at heading ``theta``, each step
+    simulated by the model's own (7)-(16)."""
+    from functools import cache
+
+    from qdsega.tasks.legged.minimal import body_step, side_forces, support_stable
+
+    cfg = task.config
+    states = subset.states + 1
+    stable = support_stable(states[subset.next_state], task.broken, cfg)
+
+    @cache
+    def best(s, theta, d):
+        if d == 0:
+            return 0.0
+        out = -np.inf
+        for a, s2 in enumerate(subset.next_state):
+            f_l, f_r = side_forces(states[s], states[s2], task.side, task.broken, cfg.u, cfg.v)
+            dx, dy, theta2 = body_step(0.0, 0.0, theta, f_l, f_r, cfg.c_u, cfg.c_theta)
+            if not stable[a]:
+                out = max(out, cfg.tumble_penalty)  # the trial ends
+            else:
+                out = max(out, cfg.reward_scale * dx - cfg.lateral_weight * abs(dy)
+                          + gamma * best(int(s2), round(theta2, 9), d - 1))
+        return out
+
+    return best(state, round(theta, 9), depth)
+
+
+def test_the_optimal_policy_is_the_best_of_every_sequence_and_walks_as_simulated():
+    """Value iteration against brute force over every 9-step sequence (the discounted tail
+    beyond is below 0.3^9 x 100 / 0.7 = 0.003), on a broken body that turns 0.5 rad a unit
+    of moment so that headings matter; then the trial it walks against simulation."""
+    from qdsega.tasks.legged.ceiling import optimal_policy, optimal_policy_trial, step_tables
+
+    cfg = LeggedConfig(c_theta=0.5, lateral_weight=20.0)
+    task = LeggedTask.minimal(cfg, (1, 3), evaluation_steps=12)
+    rng = np.random.default_rng(11)
+    subset = _subset(task, np.concatenate([rng.integers(0, 4, size=(5, 12)),
+                                           scripted_gait(task, 6)[2:5] - 1]))
+    gamma, depth = 0.3, 9
+    value, policy, k_max = optimal_policy(task, subset, gamma=gamma)
+    tail = gamma ** depth * abs(cfg.tumble_penalty) / (1 - gamma)
+    assert abs(value[0, k_max] - _best_discounted_return(task, subset, gamma, depth)) <= tail
+    _, turn, _ = step_tables(task, subset)
+    s, k, chosen = 0, 0, []
+    for _ in range(12):  # every (state, heading) the trial visits has its optimal value
+        brute = _best_discounted_return(task, subset, gamma, depth, s, k * cfg.c_theta)
+        assert abs(value[s, k + k_max] - brute) <= tail
+        a = policy[s, k + k_max]
+        chosen.append(a)
+        s, k = subset.next_state[a], k + turn[s, a]
+    run = simulate(task, subset.actions[chosen] + 1)
+    x, y = run["poses"][-1, 0], run["poses"][-1, 1]
+    assert optimal_policy_trial(task, subset, 12, gamma=gamma) == pytest.approx(
+        (x / 12, abs(y) / x), abs=1e-12)
+    assert abs(y) > 1e-3  # this trial turns: the heading bookkeeping is exercised
+
+
+def test_an_action_set_that_only_tumbles_is_worth_the_penalty():
+    from qdsega.tasks.legged.ceiling import optimal_policy
+
+    task = LeggedTask.minimal(LeggedConfig(), (), evaluation_steps=5)
+    every_leg_up = np.full((1, 12), 2)  # state 3: no foot on the ground
+    value, _, k_max = optimal_policy(task, _subset(task, every_leg_up), gamma=0.9)
+    assert value[0, k_max] == task.config.tumble_penalty
