@@ -38,15 +38,9 @@ def boltzmann_choice(q_row: np.ndarray, temperature: float, rng: np.random.Gener
     n = q_row.shape[0]
     top = q_row.max()
     weights = np.empty(n)
-    total = 0.0
-    for i in range(n):
-        total += np.exp((q_row[i] - top) / temperature)
-        weights[i] = total
-    u = rng.random() * total
-    for i in range(n):
-        if u < weights[i]:
-            return i
-    return n - 1
+    for i in range(n):  # each weight as the trial loop's cache holds it (_refresh_row)
+        weights[i] = np.exp((q_row[i] - top) / temperature)
+    return cached_boltzmann_choice(weights, np.empty(n), rng)
 
 
 @njit(cache=True)

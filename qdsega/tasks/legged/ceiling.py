@@ -156,16 +156,22 @@ def optimal_policy(task: LeggedTask, subset: ClosedSubset, *, gamma: float
         ValueError: moments not whole multiples of ``u`` (``step_tables``), or ``gamma``
             outside [0, 1).
     """
+    value, policy, k_max, _ = _solve(task, subset, gamma)
+    return value, policy, k_max
+
+
+def _solve(task, subset, gamma):
+    """``optimal_policy``'s value, policy and ``k_max``, and the step tables it used."""
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"gamma must be in [0, 1), got {gamma}")
     cfg = task.config
-    du, turn, falls = step_tables(task, subset)
+    tables = step_tables(task, subset)
     step = cfg.c_theta * cfg.u
     k_max = int(np.ceil(2.0 * np.pi / step)) if step > 0 else 0  # a full turn either way
-    value, policy = _optimal_policy(du, turn, falls, subset.next_state, step, k_max, gamma,
+    value, policy = _optimal_policy(*tables, subset.next_state, step, k_max, gamma,
                                     cfg.reward_scale, cfg.lateral_weight, cfg.tumble_penalty,
                                     1e-9)
-    return value, policy, k_max
+    return value, policy, k_max, tables
 
 
 def optimal_policy_trial(task: LeggedTask, subset: ClosedSubset, n_steps: int, *,
@@ -179,8 +185,7 @@ def optimal_policy_trial(task: LeggedTask, subset: ClosedSubset, n_steps: int, *
     Raises:
         ValueError: as ``optimal_policy``.
     """
-    _, policy, k_max = optimal_policy(task, subset, gamma=gamma)
-    du, turn, falls = step_tables(task, subset)
+    _, policy, k_max, (du, turn, falls) = _solve(task, subset, gamma)
     step = task.config.c_theta * task.config.u
     s, k, x, y = 0, 0, 0.0, 0.0
     for _ in range(n_steps):
