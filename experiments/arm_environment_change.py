@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -124,9 +125,49 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         before=task_before, after=task_after, generations_before=cfg.generations_before,
         n_generations=cfg.n_generations, out=out, record=record, qdsega=qd, ga=preset.ga,
         seed=cfg.seed, record_at={cfg.generations_before, cfg.n_generations},
+        keep_state_at={cfg.generations_before},
         label=f"arm {cfg.case} seed {cfg.seed} ({cfg.backend})",
         on_record=_video_hook(out) if cfg.video else None,
     )
+
+
+#: what may differ between two runs that share their generations before the change: what
+#: the change is, and what is not a result (videos, package versions)
+AFTER_THE_CHANGE = {"experiment_config": {"case", "new_goal", "new_orbit", "video"},
+                    "arm_after": None, "versions": None}
+
+
+def differs_before_change(a: dict, b: dict) -> list[str]:
+    """The entries of two runs' ``config.json`` that make their generations before the
+    change differ (empty: the same seed, schedule and configuration up to the change)."""
+    out = []
+    for key in sorted(set(a) | set(b)):
+        ignore = AFTER_THE_CHANGE.get(key, set())
+        if ignore is None:
+            continue
+        va, vb = a.get(key), b.get(key)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += [f"{key}.{k}" for k in sorted(set(va) | set(vb))
+                    if k not in ignore and va.get(k) != vb.get(k)]
+        elif va != vb:
+            out.append(key)
+    return out
+
+
+def adopt_before_change(run: Run, cfg: ArmExperimentConfig, source: Path) -> None:
+    """Start ``run`` at the change from the run in ``source`` (``--from``)."""
+    from qdsega.io import read_json
+
+    try:
+        theirs = read_json(source / "config.json")
+    except Exception as err:
+        raise ValueError(f"--from {source}: no readable config.json there ({err})") from None
+    ours = json.loads(json.dumps(run.record))  # as config.json holds it
+    differ = differs_before_change(ours, theirs)
+    if differ:
+        raise ValueError(f"--from {source} is not this run before the change: "
+                         f"{', '.join(differ[:4])} differ")
+    run.adopt(source, cfg.generations_before)
 
 
 def _video_hook(out: Path):
@@ -187,6 +228,10 @@ def parser() -> argparse.ArgumentParser:
                    "; ".join(f"{k}: {v.summary}" for k, v in PRESETS.items()))
     add_override_argument(p)
     p.add_argument("--resume", action="store_true", help="continue an unfinished run in --out")
+    p.add_argument("--from", dest="start_from", type=Path, metavar="DIR",
+                   help="take the generations before the change from the run in DIR (e.g. "
+                        "the other --case, same seed and configuration until the change: "
+                        "they are the same generations) and run only those after it")
     p.add_argument("--video", action="store_true", help="render the greedy episodes of the "
                    "generation before the change and of the last to videos/ (physics only)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -215,7 +260,11 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
     try:
         cfg = config_from_args(args)
         run = build_run(cfg, args.out)
-        run.check(resume=args.resume)
+        if args.start_from is not None:
+            if args.resume:
+                raise ValueError("--from starts a new run; --resume continues one: not both")
+            adopt_before_change(run, cfg, args.start_from)
+        run.check(resume=args.resume or args.start_from is not None)
     except ValueError as err:  # RunDirError included
         fail(str(err), prog=prog)
     if not args.quiet:
@@ -233,7 +282,8 @@ def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int
 
     b = cfg.generations_before
     try:
-        return run_and_report(run, resume=args.resume, stop_after=stop_after, quiet=args.quiet,
+        resume = args.resume or args.start_from is not None
+        return run_and_report(run, resume=resume, stop_after=stop_after, quiet=args.quiet,
                               make_figures=lambda: make_figures(args.out, cfg),
                               report_at={b, b + 1, b + 2, b + 5, cfg.n_generations},
                               format_row=format_row)

@@ -7,6 +7,8 @@ A run directory holds (see ``README.md``):
 * ``checkpoint.npz`` written atomically after each generation (no pickle): the next
   population, the random generator's state, the kept Q-table; ``resume`` continues from it
   and ends with exactly the files of an uninterrupted run (``wall_s`` aside);
+* ``checkpoint-genNNN.npz`` the same, kept after generation NNN (``keep_state_at``: the
+  change of an environment-change run, from which a run of another change can start);
 * ``episodes/genNNN.json`` the greedy behaviour at the recorded generations;
 * ``run.lock``      the lock (``fcntl.flock``, exclusive) of the process running in the
   directory, so two processes cannot share a run; it holds that process's id;
@@ -50,6 +52,11 @@ from qdsega.rundir import (
 )
 from qdsega.tasks.base import Task
 from qdsega.upper_agent import Memory, learn_generation
+
+
+def kept_state(generation: int) -> str:
+    """The file of a run's state kept after ``generation`` (``Run.keep_state_at``)."""
+    return f"checkpoint-gen{generation:03d}.npz"
 
 
 @dataclass
@@ -98,6 +105,9 @@ class Run:
     #: ``(k, n_genes)`` individuals that take the first ``k`` places of the random initial
     #: population (a diagnosis: do known actions survive?); None = all random
     planted: np.ndarray | None = None
+    #: generations whose end state is also kept as ``checkpoint-genNNN.npz`` (the change of
+    #: an environment-change run: a run of another change can start there, ``adopt``)
+    keep_state_at: set[int] = field(default_factory=set)
 
     @classmethod
     def with_change(cls, *, before: Task, after: Task, generations_before: int,
@@ -119,6 +129,46 @@ class Run:
             arrays.update(mem_states=memory.states, mem_actions=memory.actions, mem_q=memory.q,
                           mem_visits=memory.visits)
         write_npz(self.out / CHECKPOINT, arrays)
+        if generation in self.keep_state_at:
+            write_npz(self.out / kept_state(generation), arrays)
+
+    def adopt(self, source: Path, generation: int) -> None:
+        """Make this new run's directory a run stopped after ``generation``, with the state,
+        metric rows and records of generations 1..``generation`` of the run in ``source``
+        (its ``checkpoint-genNNN.npz``, or its checkpoint if it stopped there); ``run(resume=
+        True)`` then does the rest. The caller has checked that the two runs are the same up
+        to there (same seed and configuration of those generations): then the result is the
+        run done from generation 1, file for file (``wall_s`` aside; tested).
+
+        Raises:
+            RunDirError: ``out`` is not new, or ``source`` has no state at ``generation``.
+        """
+        check_out_dir(self.out, self.record, resume=False)
+        source = Path(source)
+        ck = next((p for p in (source / kept_state(generation), source / CHECKPOINT)
+                   if p.exists()), None)
+        try:
+            arrays = read_npz(ck) if ck is not None else {}
+            rows = read_csv(source / METRICS)[:generation]
+        except Exception as err:
+            raise RunDirError(f"--from {source}: {why(err)}") from None
+        if "generation" not in arrays or int(arrays["generation"]) != generation \
+                or len(rows) != generation:
+            raise RunDirError(f"--from {source} holds no state at generation {generation} "
+                              f"(neither {kept_state(generation)} nor a checkpoint there)")
+        self.out.mkdir(parents=True, exist_ok=True)
+        with RunLock(self.out):
+            (self.out / EPISODES).mkdir(exist_ok=True)
+            for g in sorted(g for g in self.record_at if g <= generation):
+                for name in (f"gen{g:03d}.json", policy_path(Path(), g).name):
+                    (self.out / EPISODES / name).write_bytes(
+                        (source / EPISODES / name).read_bytes())
+            write_csv(self.out / METRICS, rows)
+            arrays = {**arrays, "config_digest": np.array(config_digest(self.record))}
+            write_npz(self.out / CHECKPOINT, arrays)
+            if generation in self.keep_state_at:
+                write_npz(self.out / kept_state(generation), arrays)
+            write_json(self.out / CONFIG, self.record)  # last: until here no run is there
 
     def check(self, *, resume: bool) -> None:
         """Everything ``run`` would refuse, refused now, reading only (see ``check_out_dir``;

@@ -74,6 +74,52 @@ def test_resume_equals_uninterrupted(tmp_path, preset):
         np.testing.assert_array_equal(a[key], b[key])
 
 
+def _files(out: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*"))
+            if p.is_file() and p.suffix in (".npz", ".json") and p.name != "summary.json"}
+
+
+@pytest.mark.parametrize("preset", ["paper", "selective"])
+def test_an_orbit_run_from_a_goal_run_is_the_orbit_run(tmp_path, preset):
+    # the two cases share the generations before the change: an orbit run that takes them
+    # from a goal run (--from) is the orbit run done from generation 1, file for file
+    orbit = ["--case", "orbit", "--seed", "3", *SMALL, "--preset", preset]
+    run(tmp_path / "goal", "--preset", preset)
+    assert (tmp_path / "goal" / "checkpoint-gen003.npz").exists()
+    assert exp.main([*orbit, "--out", str(tmp_path / "hand")]) == 0
+    assert exp.main([*orbit, "--out", str(tmp_path / "from"), "--from",
+                     str(tmp_path / "goal")]) == 0
+    assert metrics_without_wall(tmp_path / "from") == metrics_without_wall(tmp_path / "hand")
+    a, b = _files(tmp_path / "from"), _files(tmp_path / "hand")
+    assert set(a) == set(b) and all(a[k] == b[k] for k in a), \
+        [k for k in a if a.get(k) != b.get(k)]
+    # ... and the goal run's own files are unchanged; a run stopped at the change will do
+    stopped = tmp_path / "stopped"
+    run(stopped, "--preset", preset, stop_after=3)
+    assert exp.main([*orbit, "--out", str(tmp_path / "from2"), "--from", str(stopped)]) == 0
+    assert metrics_without_wall(tmp_path / "from2") == metrics_without_wall(tmp_path / "hand")
+
+
+def test_from_refuses_another_run_before_the_change(tmp_path, capsys):
+    run(tmp_path / "goal")
+    early = tmp_path / "early"
+    run(early, stop_after=2)
+    for extra, why in ((["--seed", "4"], "seed"), (["--trials", "61"], "trials"),
+                       (["--generations-before", "4"], "generations_before")):
+        out = tmp_path / "x"
+        args = ["--case", "orbit", "--seed", "3", *SMALL, "--out", str(out),
+                "--from", str(tmp_path / "goal"), *extra]
+        with pytest.raises(SystemExit) as err:
+            exp.main(args)
+        assert err.value.code == 2 and why in capsys.readouterr().err
+        assert not out.exists()
+    with pytest.raises(SystemExit):
+        exp.main(["--case", "orbit", "--seed", "3", *SMALL, "--out", str(tmp_path / "y"),
+                  "--from", str(early)])
+    assert "no state at generation 3" in capsys.readouterr().err
+    assert not (tmp_path / "y").exists()
+
+
 def test_refusals_write_nothing(tmp_path, capsys):
     out = tmp_path / "run"
     run(out)
