@@ -53,6 +53,7 @@ from qdsega.tasks.arm.contact import (
     joint_positions,
     sweep,
 )
+from qdsega.tasks.arm.servo import ramp, tracking_setpoints
 from qdsega.tasks.arm.task import gene_angles, observe_sector
 
 ARM_Z = 0.05  # height of the arm's plane in the model [m]
@@ -83,13 +84,6 @@ def read_environment(model: mujoco.MjModel) -> dict[str, Any]:
             "link_radius": float(model.geom("link1").size[0])}
 
 
-def ramp(q0: np.ndarray, q1: np.ndarray, omega: float, times: np.ndarray) -> np.ndarray:
-    """``(len(times), n)`` setpoints: each joint ramps toward its target at ``omega``."""
-    travel = omega * np.asarray(times)[:, None]
-    delta = q1 - q0
-    return np.where(np.abs(delta) <= travel, q1, q0 + np.sign(delta) * travel)
-
-
 @dataclass
 class Transition:
     """One simulated move: samples of the joint angles, and the lower agents' answer."""
@@ -118,6 +112,12 @@ class TransitionSimulator:
         obstacle = model.geom("obstacle").id
         model.geom_contype[obstacle] = 0
         model.geom_conaffinity[obstacle] = 0
+        if config.servo_profile == "tracking":
+            # the feedforward setpoint runs ahead of the joint's range while the joint
+            # approaches its limit (the joint's own range still holds it)
+            model.actuator_ctrllimited[:] = 0
+            model.actuator_forcerange[:] = [-config.tracking_force_limit,
+                                            config.tracking_force_limit]
         self.model = model
         self.arm = arm
         self.config = config
@@ -128,6 +128,14 @@ class TransitionSimulator:
         self.force_limit = model.actuator_forcerange[:, 1].copy()
         self.force_sensor = np.array([model.sensor_adr[model.sensor(f"force{k}").id]
                                       for k in range(1, arm.n_links + 1)])
+
+    def setpoints(self, q0: np.ndarray, q1: np.ndarray, times: np.ndarray) -> np.ndarray:
+        """``(len(times), n_joints)`` the servos' controls of the move ``q0 -> q1``, step k's
+        acting from ``times[k]`` (``ArmPhysicsConfig.servo_profile``, ``servo``)."""
+        if self.config.servo_profile == "ramp":
+            return ramp(q0, q1, self.arm.joint_speed, times)
+        return tracking_setpoints(self.model, self.joint_qpos, q0, q1, self.arm.joint_speed,
+                                  self.config.accel_time_s, times, self.batch.dt)
 
     def initial_state(self, q0: np.ndarray) -> np.ndarray:
         """``(nstate,)`` the arm at rest at the angles ``q0``, time 0."""
@@ -148,7 +156,8 @@ class TransitionSimulator:
         first = first.astype(int) + 1
         total = np.ceil((ramps + cfg.settle_timeout_s) / dt).astype(int) + 1
         times = np.arange(int(total.max())) * dt  # control of step k acts from time k dt
-        control = np.stack([ramp(q0, q1, omega, times) for q0, q1 in zip(q0s, q1s, strict=True)])
+        control = np.stack([self.setpoints(q0, q1, times)
+                            for q0, q1 in zip(q0s, q1s, strict=True)])
         initial = np.stack([self.initial_state(q0) for q0 in q0s])
         nq, nv = self.model.nq, self.model.nv
         qpos_col, qvel_col = 1 + self.joint_qpos, np.arange(1 + nq, 1 + nq + nv)
