@@ -67,6 +67,7 @@ class ArmExperimentConfig:
     new_orbit: tuple[float, float, float] = DEFAULT_NEW_ORBIT
     preset: str = DEFAULT_PRESET
     minimal_model: str = "stepper"  # the minimal backend's constants (MINIMAL_MODELS)
+    servo_profile: str = "ramp"  # physics: what the servos are told (ArmPhysicsConfig)
     video: bool = False  # render the greedy episodes of the recorded generations
 
     @property
@@ -95,11 +96,13 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
     arm_before, arm_after = cfg.arms()
     if cfg.video and cfg.backend != "physics":
         raise ValueError("--video renders the MuJoCo model: it needs --backend physics")
+    if cfg.servo_profile != "ramp" and cfg.backend != "physics":
+        raise ValueError("--servo-profile is the MuJoCo servos': it needs --backend physics")
     physics = None
     if cfg.backend == "physics":
         from qdsega.tasks.arm.physics import transition_cache
 
-        physics = ArmPhysicsConfig()
+        physics = ArmPhysicsConfig(servo_profile=cfg.servo_profile)
         cache = transition_cache(arm_before.n_links)  # moves do not depend on goal or orbit
 
         def make(arm):
@@ -227,6 +230,10 @@ def parser() -> argparse.ArgumentParser:
                    help=f"choices the paper leaves open (default {DEFAULT_PRESET}): " +
                    "; ".join(f"{k}: {v.summary}" for k, v in PRESETS.items()))
     add_override_argument(p)
+    p.add_argument("--servo-profile", choices=("ramp", "tracking"), default="ramp",
+                   help="physics: what the servos are told along a move: ramp = the stepping "
+                        "motors' angle (they lag <= 3.3 deg, arrive <= 0.15 s late; default), "
+                        "tracking = with feedforward (<= 0.5 deg, <= 0.005 s)")
     p.add_argument("--resume", action="store_true", help="continue an unfinished run in --out")
     p.add_argument("--from", dest="start_from", type=Path, metavar="DIR",
                    help="take the generations before the change from the run in DIR (e.g. "
@@ -251,7 +258,7 @@ def config_from_args(args: argparse.Namespace) -> ArmExperimentConfig:
         trials=args.trials, new_goal=args.new_goal or DEFAULT_NEW_GOAL,
         new_orbit=args.new_orbit or DEFAULT_NEW_ORBIT,
         preset=apply_overrides(PRESETS, args.preset, args.override),
-        minimal_model=args.minimal_model, video=args.video)
+        minimal_model=args.minimal_model, servo_profile=args.servo_profile, video=args.video)
 
 
 def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int:

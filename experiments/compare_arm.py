@@ -10,7 +10,7 @@ import numpy as np
 
 from qdsega.io import read_csv, read_json, read_npz, write_csv
 from qdsega.layered import Outcome
-from qdsega.tasks.arm.config import PRESETS, ArmConfig
+from qdsega.tasks.arm.config import PRESETS, ArmConfig, ArmPhysicsConfig
 from qdsega.tasks.arm.crosscheck import (
     calibrated,
     errors,
@@ -61,7 +61,8 @@ def episode_pairs(runs: list[Path]) -> list[tuple]:
     return out
 
 
-def transfer_rows(policies: list[dict[str, Any]], fit: dict[str, float]) -> list[dict[str, Any]]:
+def transfer_rows(policies: list[dict[str, Any]], fit: dict[str, float],
+                  physics: ArmPhysicsConfig) -> list[dict[str, Any]]:
     """Each saved policy's greedy success over the 20 obstacle phases on every backend."""
     out = []
     for pol in policies:
@@ -69,7 +70,7 @@ def transfer_rows(policies: list[dict[str, Any]], fit: dict[str, float]) -> list
         tasks = {"minimal": ArmTask.minimal(pol["arm"], evaluation_steps=steps),
                  "minimal_calibrated": ArmTask.minimal(calibrated(pol["arm"], fit),
                                                        evaluation_steps=steps),
-                 "physics": ArmTask.physics(pol["arm"], evaluation_steps=steps)}
+                 "physics": ArmTask.physics(pol["arm"], physics, evaluation_steps=steps)}
         for name, task in tasks.items():
             subset = policy_subset(pol["states"], pol["actions"], task)
             episodes, _ = task.greedy_episodes(subset, pol["q"])
@@ -79,6 +80,25 @@ def transfer_rows(policies: list[dict[str, Any]], fit: dict[str, float]) -> list
                         "greedy_success_rate": float(np.mean(
                             [e.outcome == Outcome.GOAL for e in episodes]))})
     return out
+
+
+def servo_tracking(physics: Any, config: ArmConfig, seed: int) -> dict[str, Any]:
+    """The servos against the stepping motors on 20 moves (every joint 0 -> 40 deg, and 19
+    random ones), per joint (``qdsega.tasks.arm.servo.tracking_table``)."""
+    import math
+
+    from qdsega.tasks.arm.servo import tracking_moves, tracking_table
+    from qdsega.tasks.arm.task import gene_angles
+
+    sim = physics.simulator
+    moves = tracking_moves(np.random.default_rng(seed), 19, n_joints=config.n_links,
+                           gene_angles=lambda g: gene_angles(g, config),
+                           gene_symbols=config.gene_symbols)
+    table = tracking_table(sim.model, sim.joint_qpos, moves, sim.setpoints,
+                           omega=config.joint_speed,
+                           tolerance=math.radians(physics.config.tolerance_deg),
+                           velocity_tolerance=physics.config.velocity_tolerance)
+    return {k: [round(float(x), 4) for x in v] for k, v in table.items()}
 
 
 def figures(rows: list[dict[str, Any]], fit: dict[str, float], out: Path) -> None:
@@ -118,7 +138,8 @@ def compare(args: argparse.Namespace) -> dict[str, Any]:
     policies = saved_policies(args.runs)
     pairs = random_pairs(np.random.default_rng(args.seed), args.random, task)
     pairs += episode_pairs(args.runs)
-    physics = ArmPhysics(config)
+    physics_config = ArmPhysicsConfig(servo_profile=args.servo_profile)
+    physics = ArmPhysics(config, physics_config)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = simulate_in_chunks(pairs, lambda chunk: move_rows(config, chunk, physics), args.out,
                               resume=args.resume, quiet=args.quiet)
@@ -129,7 +150,8 @@ def compare(args: argparse.Namespace) -> dict[str, Any]:
     held_out = [rows[i] for i in split[len(rows) // 2:]]
     fit = fit_timing(train)
     summary: dict[str, Any] = {
-        "robot": "arm", "transitions": len(rows),
+        "robot": "arm", "transitions": len(rows), "servo_profile": args.servo_profile,
+        "servo_tracking": servo_tracking(physics, config, args.seed),
         "sources": {s: sum(1 for r in rows if r["source"].split(":")[0] == s)
                     for s in ("random", "episode")},
         "calibration": {"fit": fit, "trained_on": len(train), "held_out": len(held_out),
@@ -139,7 +161,7 @@ def compare(args: argparse.Namespace) -> dict[str, Any]:
                     "max": float(np.max([float(r["physics_max_lag_deg"]) for r in rows]))},
     }
     if policies:
-        moved = transfer_rows(policies, fit)
+        moved = transfer_rows(policies, fit, physics_config)
         write_csv(args.out / "transfer.csv", moved)
         summary["transfer"] = moved
     figures(rows, fit, args.out)

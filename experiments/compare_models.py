@@ -36,6 +36,9 @@ def parser() -> argparse.ArgumentParser:
                    help="run directories whose recorded greedy episodes are compared too")
     p.add_argument("--broken-legs", default="1,3", metavar="LEGS",
                    help="legged: the broken body compared beside the intact one (default 1,3)")
+    p.add_argument("--servo-profile", choices=("ramp", "tracking"), default="ramp",
+                   help="arm: what the physics servos are told along a move (default ramp; "
+                        "see qdsega.tasks.arm.servo)")
     p.add_argument("--random", type=int, default=400, metavar="N",
                    help="random transitions per body (default 400; 0 to 100000)")
     p.add_argument("--seed", type=int, default=0, help="seeds the random transitions and "
@@ -70,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     prog = parser().prog
     if not 0 <= args.random <= 100_000:
         fail(f"--random must be 0 to 100000, got {args.random}", prog=prog)
+    if args.robot != "arm" and args.servo_profile != "ramp":
+        fail("--servo-profile is the arm's servos': it needs --robot arm", prog=prog)
     for run in args.runs:
         if not (run / "config.json").is_file():
             fail(f"--runs {run}: no config.json there: not a run directory", prog=prog)

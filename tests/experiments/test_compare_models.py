@@ -65,13 +65,29 @@ def test_arm_comparison_carries_a_kept_q_table_to_both_backends(tmp_path):
     # on its own backend the kept policy does what the run measured at its last generation
     last = read_csv(run / "metrics.csv")[-1]
     assert float(moved["minimal"]["greedy_success_rate"]) == float(last["greedy_success_rate"])
+    # the servos' table is in the summary: the ramp servos lag the stepping motors
+    assert summary["servo_profile"] == "ramp" and max(summary["servo_tracking"]["lag_deg"]) > 2
+
+
+def test_arm_comparison_with_tracking_servos(tmp_path):
+    out = tmp_path / "cmp"
+    assert exp.main(["--robot", "arm", "--random", "8", "--servo-profile", "tracking",
+                     "--quiet", "--out", str(out)]) == 0
+    summary = read_json(out / "summary.json")
+    table = summary["servo_tracking"]
+    assert summary["servo_profile"] == "tracking" and max(table["lag_deg"]) <= 0.5
+    assert max(abs(e) for e in table["duration_error_s"]) <= 0.02
+    # the stepping motors' own timing then fits the servos': nothing left to calibrate
+    assert summary["calibration"]["held_out_before"]["duration_s"]["mean"] <= 0.01
 
 
 def test_refusals(tmp_path, capsys):
     for argv, words in ((["--robot", "legged", "--out", str(tmp_path / "x"), "--runs",
                           str(tmp_path)], "not a run directory"),
                         (["--robot", "arm", "--out", str(tmp_path / "y"), "--random", "-1"],
-                         "--random")):
+                         "--random"),
+                        (["--robot", "legged", "--out", str(tmp_path / "x"), "--servo-profile",
+                          "tracking"], "--robot arm")):
         with pytest.raises(SystemExit) as err:
             exp.main(argv)
         assert err.value.code == 2 and words in capsys.readouterr().err
