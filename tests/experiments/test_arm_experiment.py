@@ -153,6 +153,9 @@ def test_refusals_write_nothing(tmp_path, capsys):
     ["--case", "goal", "--trials", "0"],
     ["--case", "goal", "--seed", "-1"],
     ["--case", "goal", "--preset", "nonsense"],
+    ["--case", "goal", "--backend", "minimal", "--servo-profile", "tracking"],
+    ["--case", "goal", "--servo-profile", "torque"],
+    ["--case", "orbit", "--from", "nowhere", "--resume"],
 ])
 def test_bad_arguments_exit_2_in_one_line_and_write_nothing(tmp_path, capsys, args):
     out = tmp_path / "never"

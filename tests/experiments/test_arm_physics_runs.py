@@ -59,3 +59,20 @@ def test_physics_resume_equals_uninterrupted(tmp_path):
                 for r in read_csv(tmp_path / name / "metrics.csv")]
 
     assert rows("killed") == rows("whole")
+
+
+def test_a_physics_run_with_tracking_servos(tmp_path):
+    args = ["--case", "goal", "--seed", "0", "--trials", "20", "--generations-before", "1",
+            "--generations-after", "1", "--backend", "physics", "--quiet"]
+    assert exp.main([*args, "--out", str(tmp_path / "tracking"), "--servo-profile",
+                     "tracking"]) == 0
+    assert exp.main([*args, "--out", str(tmp_path / "ramp")]) == 0
+    assert read_json(tmp_path / "tracking" / "config.json")["physics"]["servo_profile"] \
+        == "tracking"
+    # the same trials meet moves of other durations: the obstacle is elsewhere after them
+
+    def rows(name):
+        return [{k: v for k, v in r.items() if k != "wall_s"}
+                for r in read_csv(tmp_path / name / "metrics.csv")]
+
+    assert rows("tracking") != rows("ramp")
