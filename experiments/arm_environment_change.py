@@ -68,6 +68,7 @@ class ArmExperimentConfig:
     preset: str = DEFAULT_PRESET
     minimal_model: str = "stepper"  # the minimal backend's constants (MINIMAL_MODELS)
     servo_profile: str = "ramp"  # physics: what the servos are told (ArmPhysicsConfig)
+    shadow: bool = False  # physics: each generation's trials also on the minimal model
     video: bool = False  # render the greedy episodes of the recorded generations
 
     @property
@@ -98,6 +99,9 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         raise ValueError("--video renders the MuJoCo model: it needs --backend physics")
     if cfg.servo_profile != "ramp" and cfg.backend != "physics":
         raise ValueError("--servo-profile is the MuJoCo servos': it needs --backend physics")
+    if cfg.shadow and cfg.backend != "physics":
+        raise ValueError("--shadow runs the minimal model beside physics: it needs --backend "
+                         "physics")
     physics = None
     if cfg.backend == "physics":
         from qdsega.tasks.arm.physics import transition_cache
@@ -121,6 +125,13 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         flag = "--new-goal" if cfg.case == "goal" else "--new-orbit"
         raise ValueError(f"{flag}: {err}") from None
     task_before, task_after = make(arm_before), make(arm_after)
+    shadow_for = None
+    if cfg.shadow:
+        shadows = [ArmTask.minimal(arm, evaluation_steps=qd.max_steps_per_trial)
+                   for arm in (arm_before, arm_after)]
+
+        def shadow_for(g: int) -> ArmTask:
+            return shadows[g > cfg.generations_before]
     record = run_record("arm_environment_change", cfg, preset, qd, cfg.seed,
                         arm_before=arm_before, arm_after=arm_after, physics=physics,
                         minimal_model=minimal_model.describe())
@@ -128,7 +139,7 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         before=task_before, after=task_after, generations_before=cfg.generations_before,
         n_generations=cfg.n_generations, out=out, record=record, qdsega=qd, ga=preset.ga,
         seed=cfg.seed, record_at={cfg.generations_before, cfg.n_generations},
-        keep_state_at={cfg.generations_before},
+        keep_state_at={cfg.generations_before}, shadow_for=shadow_for,
         label=f"arm {cfg.case} seed {cfg.seed} ({cfg.backend})",
         on_record=_video_hook(out) if cfg.video else None,
     )
@@ -234,6 +245,11 @@ def parser() -> argparse.ArgumentParser:
                    help="physics: what the servos are told along a move: ramp = the stepping "
                         "motors' angle (they lag <= 3.3 deg, arrive <= 0.15 s late; default), "
                         "tracking = with feedforward (<= 0.5 deg, <= 0.005 s)")
+    p.add_argument("--shadow", action="store_true",
+                   help="physics: run each generation's trials also on the minimal model, "
+                        "from the same Q-table, subset and random numbers (metrics' shadow_* "
+                        "columns; the run is unchanged): do the backends' transitions make "
+                        "the learning differ where it goes?")
     p.add_argument("--resume", action="store_true", help="continue an unfinished run in --out")
     p.add_argument("--from", dest="start_from", type=Path, metavar="DIR",
                    help="take the generations before the change from the run in DIR (e.g. "
@@ -258,7 +274,8 @@ def config_from_args(args: argparse.Namespace) -> ArmExperimentConfig:
         trials=args.trials, new_goal=args.new_goal or DEFAULT_NEW_GOAL,
         new_orbit=args.new_orbit or DEFAULT_NEW_ORBIT,
         preset=apply_overrides(PRESETS, args.preset, args.override),
-        minimal_model=args.minimal_model, servo_profile=args.servo_profile, video=args.video)
+        minimal_model=args.minimal_model, servo_profile=args.servo_profile,
+        shadow=args.shadow, video=args.video)
 
 
 def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int:

@@ -51,7 +51,7 @@ from qdsega.rundir import (
     why,
 )
 from qdsega.tasks.base import Task
-from qdsega.upper_agent import Memory, learn_generation
+from qdsega.upper_agent import Memory, learn_generation, shadow_columns
 
 
 def kept_state(generation: int) -> str:
@@ -108,6 +108,9 @@ class Run:
     #: generations whose end state is also kept as ``checkpoint-genNNN.npz`` (the change of
     #: an environment-change run: a run of another change can start there, ``adopt``)
     keep_state_at: set[int] = field(default_factory=set)
+    #: the task whose trials shadow generation g's (``learn_generation``'s ``shadow``: e.g.
+    #: the minimal backend beside physics), their columns ``shadow_*`` in its row; None: none
+    shadow_for: Callable[[int], Task] | None = None
 
     @classmethod
     def with_change(cls, *, before: Task, after: Task, generations_before: int,
@@ -322,7 +325,8 @@ class Run:
         """Learn, measure, record and reproduce generation ``g``."""
         start = time.perf_counter()
         task = self.task_for(g)
-        gen = learn_generation(task, population, self.qdsega, rng, memory)
+        shadow = self.shadow_for(g) if self.shadow_for is not None else None
+        gen = learn_generation(task, population, self.qdsega, rng, memory, shadow=shadow)
         extras = task.metrics(gen.subset, gen.q, gen.stats, rng)
         if self.on_generation is not None:
             extras.update(self.on_generation(g, task, gen))
@@ -343,7 +347,8 @@ class Run:
             "generation": g, "phase": self.phase_for(g), "gain": gen.stats.gain,
             "n_actions": gen.subset.n_actions, "n_states": gen.subset.n_states,
             "fitness_max": float(gen.fit.max()), "fitness_mean": float(gen.fit.mean()),
-            **extras, "wall_s": round(time.perf_counter() - start, 4),
+            **extras, **shadow_columns(gen.shadow),
+            "wall_s": round(time.perf_counter() - start, 4),
         }
         return row, population, memory
 

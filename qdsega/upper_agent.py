@@ -7,12 +7,15 @@ Reproduction (2.9) is ``qdsega.ga.reproduce``.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from qdsega.config import QDSEGAConfig
 from qdsega.fitness import fitness
+from qdsega.layered import Outcome
 from qdsega.qlearning import LearningStats, run_trials
 from qdsega.subset import ClosedSubset, build_closed_subset, carry_table, match_rows
 from qdsega.tasks.base import Task
@@ -39,6 +42,9 @@ class Generation:
     fit: np.ndarray  # (n_actions,) fit of (6)
     fit_q: np.ndarray  # (n_actions,) fit_Q of (4)
     fit_u: np.ndarray  # (n_actions,) fit_u of (5)
+    #: the same trials (same Q-table, subset and random numbers) on a shadow task, e.g. the
+    #: minimal backend beside physics; None without one (``learn_generation``)
+    shadow: LearningStats | None = None
 
     def memory(self) -> Memory:
         return Memory(self.subset.states, self.subset.actions, self.q, self.visits_total)
@@ -65,8 +71,17 @@ def learn_generation(
     config: QDSEGAConfig,
     rng: np.random.Generator,
     memory: Memory | None = None,
+    *,
+    shadow: Task | None = None,
 ) -> Generation:
-    """Build this generation's exploration space, learn in it, and score its actions."""
+    """Build this generation's exploration space, learn in it, and score its actions.
+
+    With a ``shadow`` task (another backend of the same task), its trials are run first from
+    copies of this generation's Q-table and random generator, so they meet the same choices
+    and obstacle phases until an outcome differs; the run itself is unchanged (tested). The
+    two trial statistics side by side say whether the backends' transitions, at the states
+    and actions this generation's learning visits, make its learning differ.
+    """
     subset = build_closed_subset(population, task.initial_state, task.reach)
     shape = (subset.n_states, task.n_exterior, subset.n_actions)
     if config.keep_q and memory is not None:
@@ -81,16 +96,29 @@ def learn_generation(
     else:
         q = np.full(shape, config.q_init, dtype=np.float64)
         old_visits = np.zeros(shape[:2], dtype=np.int64)
-    stats = run_trials(
-        task.kernels(), task.data(subset), q, subset.next_state, initial=0,
-        n_trials=config.trials_per_generation, max_steps=config.max_steps_per_trial,
-        alpha=config.alpha, gamma=config.gamma, temperature=config.temperature,
-        env_size=task.env_size, rng=rng, provide=task.provide,
-    )
+    def trials(on: Task, table: np.ndarray, generator: np.random.Generator) -> LearningStats:
+        return run_trials(
+            on.kernels(), on.data(subset), table, subset.next_state, initial=0,
+            n_trials=config.trials_per_generation, max_steps=config.max_steps_per_trial,
+            alpha=config.alpha, gamma=config.gamma, temperature=config.temperature,
+            env_size=on.env_size, rng=generator, provide=on.provide,
+        )
+
+    shadowed = trials(shadow, q.copy(), copy.deepcopy(rng)) if shadow is not None else None
+    stats = trials(task, q, rng)
     visits_total = old_visits + stats.visits
     mask = None
     if config.fitness_states == "visited":
         mask = visits_total.reshape(-1) > 0
     fit, fq, fu = fitness(q.reshape(-1, subset.n_actions), stats.uses, p=config.p, k_f=config.k_f,
                           weights=config.fitness_weights, state_mask=mask)
-    return Generation(subset, q, stats, visits_total, fit, fq, fu)
+    return Generation(subset, q, stats, visits_total, fit, fq, fu, shadowed)
+
+
+def shadow_columns(stats: LearningStats | None) -> dict[str, Any]:
+    """A generation's shadow trials as metric columns (none without a shadow)."""
+    if stats is None:
+        return {}
+    return {"shadow_gain": stats.gain, "shadow_goal_rate": stats.rate(Outcome.GOAL),
+            "shadow_penalty_rate": stats.rate(Outcome.PENALTY),
+            "shadow_lower_agent_penalty_rate": stats.rate(Outcome.LOWER_AGENT_PENALTY)}

@@ -61,6 +61,19 @@ def test_physics_resume_equals_uninterrupted(tmp_path):
     assert rows("killed") == rows("whole")
 
 
+def test_a_shadowed_physics_run_is_the_run_with_shadow_columns(tmp_path):
+    args = ["--case", "goal", "--seed", "2", "--trials", "25", "--generations-before", "1",
+            "--generations-after", "1", "--backend", "physics", "--preset", "selective",
+            "--quiet"]
+    assert exp.main([*args, "--out", str(tmp_path / "plain")]) == 0
+    assert exp.main([*args, "--out", str(tmp_path / "shadowed"), "--shadow"]) == 0
+    plain, shadowed = (read_csv(tmp_path / n / "metrics.csv") for n in ("plain", "shadowed"))
+    for a, b in zip(plain, shadowed, strict=True):
+        assert {k: v for k, v in a.items() if k != "wall_s"} == \
+            {k: v for k, v in b.items() if k in a and k != "wall_s"}
+        assert 0 <= float(b["shadow_goal_rate"]) <= 1 and "shadow_gain" in b
+
+
 def test_a_physics_run_with_tracking_servos(tmp_path):
     args = ["--case", "goal", "--seed", "0", "--trials", "20", "--generations-before", "1",
             "--generations-after", "1", "--backend", "physics", "--quiet"]

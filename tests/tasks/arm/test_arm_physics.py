@@ -206,3 +206,31 @@ def test_physics_config_refuses_bad_values():
     for field in ("record_every", "nthread", "prefetch", "check_every_steps"):
         with pytest.raises(ValueError, match=field):
             ArmPhysicsConfig(**{field: 0})
+
+
+def test_shadow_trials_meet_the_same_choices_and_leave_the_run_unchanged(task):
+    from qdsega.config import GAConfig, QDSEGAConfig
+    from qdsega.ga import initial_population
+    from qdsega.upper_agent import learn_generation
+
+    ga = GAConfig(population_size=30)
+    config = QDSEGAConfig(trials_per_generation=60)
+    minimal = ArmTask.minimal(CFG, evaluation_steps=STEPS)
+    pop = initial_population(ga, task.alphabet_sizes, task.is_lethal, np.random.default_rng(5))
+    # a shadow on the same backend runs the very same trials
+    rng = np.random.default_rng(1)
+    same = learn_generation(minimal, pop, config, rng, shadow=minimal)
+    for field in ("total_reward", "total_steps"):
+        assert getattr(same.shadow, field) == getattr(same.stats, field)
+    np.testing.assert_array_equal(same.shadow.outcome_counts, same.stats.outcome_counts)
+    # physics shadowed by the minimal model: the run is what it is without the shadow
+    runs = {}
+    for shadow in (None, minimal):
+        rng = np.random.default_rng(1)
+        gen = learn_generation(task, pop, config, rng, shadow=shadow)
+        runs[shadow is None] = (gen, rng.random())
+    (alone, after_alone), (shadowed, after_shadowed) = runs[True], runs[False]
+    np.testing.assert_array_equal(alone.q, shadowed.q)
+    assert alone.stats.total_reward == shadowed.stats.total_reward
+    assert after_alone == after_shadowed  # the shadow drew from a copy of the generator
+    assert alone.shadow is None and shadowed.shadow.n_trials == 60
