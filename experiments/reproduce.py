@@ -72,12 +72,17 @@ def _experiments(text: str) -> list[str]:
     return names
 
 
+#: the main job's presets: the paper's literal reading and its variant
+DEFAULT_PRESETS = ("paper", "selective")
+
+
 def _presets(text: str) -> list[str]:
     names = [v for v in text.split(",") if v]
     unknown = [n for n in names if n not in ARM_PRESETS or n not in LEGGED_PRESETS]
     if unknown or not names:
-        raise argparse.ArgumentTypeError(f"unknown preset(s) {unknown}; known: "
-                                         f"{', '.join(ARM_PRESETS)}")
+        both = [n for n in ARM_PRESETS if n in LEGGED_PRESETS]
+        raise argparse.ArgumentTypeError(f"unknown preset(s) {unknown}; both robots have: "
+                                         f"{', '.join(both)}")
     return names
 
 
@@ -210,8 +215,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=out_dir, required=True)
     p.add_argument("--seeds", type=_seeds, default=list(range(5)),
                    help=f"e.g. 0-4 (default) or 0,2,5; 0 to 2^63-1, at most {MAX_SEEDS}")
-    p.add_argument("--presets", type=_presets, default=list(ARM_PRESETS),
-                   help=f"comma-separated (default {','.join(ARM_PRESETS)})")
+    p.add_argument("--presets", type=_presets, default=list(DEFAULT_PRESETS),
+                   help=f"comma-separated, presets both robots have (default "
+                        f"{','.join(DEFAULT_PRESETS)}: the literal reading and the variant "
+                        "the paper's claims are reported with)")
     p.add_argument("--experiments", type=_experiments, default=list(EXPERIMENTS),
                    help=f"comma-separated (default {','.join(EXPERIMENTS)})")
     p.add_argument("--trials", type=trials_int, default=None,

@@ -191,7 +191,22 @@ SELECTIVE = ArmPreset(
     },
 )
 
-PRESETS: dict[str, ArmPreset] = {p.name: p for p in (PAPER, SELECTIVE)}
+ELITIST = ArmPreset(
+    name="elitist",
+    summary="selective, and the 20 fittest phenotypes carried unchanged into the next "
+            "generation",
+    qdsega=SELECTIVE.qdsega,
+    ga=dataclasses.replace(SELECTIVE.ga, elite=20),
+    arm=SELECTIVE.arm,
+    reasons={
+        **SELECTIVE.reasons,
+        "ga.elite": "the paper's simple GA can lose the one action that reaches the goal in a "
+                    "generation's breeding; kept, it is learned from the next: learned by "
+                    "generation 30 in 10/10 tuning seeds (0-9, minimal) against 8/10",
+    },
+)
+
+PRESETS: dict[str, ArmPreset] = {p.name: p for p in (PAPER, SELECTIVE, ELITIST)}
 DEFAULT_PRESET = "paper"
 
 
