@@ -131,9 +131,9 @@ class Run:
         if memory is not None:
             arrays.update(mem_states=memory.states, mem_actions=memory.actions, mem_q=memory.q,
                           mem_visits=memory.visits)
+        if generation in self.keep_state_at:  # first: a run killed between the two writes
+            write_npz(self.out / kept_state(generation), arrays)  # redoes the generation
         write_npz(self.out / CHECKPOINT, arrays)
-        if generation in self.keep_state_at:
-            write_npz(self.out / kept_state(generation), arrays)
 
     def adopt(self, source: Path, generation: int) -> None:
         """Make this new run's directory a run stopped after ``generation``, with the state,
