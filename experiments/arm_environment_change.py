@@ -67,7 +67,7 @@ class ArmExperimentConfig:
     new_orbit: tuple[float, float, float] = DEFAULT_NEW_ORBIT
     preset: str = DEFAULT_PRESET
     minimal_model: str = "stepper"  # the minimal backend's constants (MINIMAL_MODELS)
-    servo_profile: str = "ramp"  # physics: what the servos are told (ArmPhysicsConfig)
+    servo_profile: Literal["ramp", "tracking"] = "ramp"  # physics: what the servos are told
     shadow: bool = False  # physics: each generation's trials also on the minimal model
     video: bool = False  # render the greedy episodes of the recorded generations
 
@@ -152,8 +152,9 @@ AFTER_THE_CHANGE = {"experiment_config": {"case", "new_goal", "new_orbit", "vide
 
 
 def differs_before_change(a: dict, b: dict) -> list[str]:
-    """The entries of two runs' ``config.json`` that make their generations before the
-    change differ (empty: the same seed, schedule and configuration up to the change)."""
+    """The entries of two runs' ``config.json`` that differ, but for what the change is
+    (empty: the same seed, schedule and configuration; ``generations_after`` counts too,
+    though it changes nothing before the change: the two runs are then one experiment's)."""
     out = []
     for key in sorted(set(a) | set(b)):
         ignore = AFTER_THE_CHANGE.get(key, set())
@@ -181,7 +182,9 @@ def adopt_before_change(run: Run, cfg: ArmExperimentConfig, source: Path) -> Non
     if differ:
         raise ValueError(f"--from {source} is not this run before the change: "
                          f"{', '.join(differ[:4])} differ")
-    run.adopt(source, cfg.generations_before)
+    # the videos of the recorded generations are a hook's (``_video_hook``): copied too
+    run.adopt(source, cfg.generations_before,
+              also=(lambda g: [f"videos/gen{g:03d}.mp4"]) if cfg.video else None)
 
 
 def _video_hook(out: Path):

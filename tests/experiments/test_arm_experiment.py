@@ -1,5 +1,6 @@
 """The arm experiment end to end through its CLI: files, determinism, resume, refusals."""
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -86,6 +87,7 @@ def test_an_orbit_run_from_a_goal_run_is_the_orbit_run(tmp_path, preset):
     orbit = ["--case", "orbit", "--seed", "3", *SMALL, "--preset", preset]
     run(tmp_path / "goal", "--preset", preset)
     assert (tmp_path / "goal" / "checkpoint-gen003.npz").exists()
+    goal_files = _files(tmp_path / "goal")
     assert exp.main([*orbit, "--out", str(tmp_path / "hand")]) == 0
     assert exp.main([*orbit, "--out", str(tmp_path / "from"), "--from",
                      str(tmp_path / "goal")]) == 0
@@ -93,9 +95,11 @@ def test_an_orbit_run_from_a_goal_run_is_the_orbit_run(tmp_path, preset):
     a, b = _files(tmp_path / "from"), _files(tmp_path / "hand")
     assert set(a) == set(b) and all(a[k] == b[k] for k in a), \
         [k for k in a if a.get(k) != b.get(k)]
-    # ... and the goal run's own files are unchanged; a run stopped at the change will do
+    assert _files(tmp_path / "goal") == goal_files  # the source is only read
+    # a run stopped at the change will do (its checkpoint, no kept state)
     stopped = tmp_path / "stopped"
     run(stopped, "--preset", preset, stop_after=3)
+    (stopped / "checkpoint-gen003.npz").unlink()
     assert exp.main([*orbit, "--out", str(tmp_path / "from2"), "--from", str(stopped)]) == 0
     assert metrics_without_wall(tmp_path / "from2") == metrics_without_wall(tmp_path / "hand")
 
@@ -118,6 +122,23 @@ def test_from_refuses_another_run_before_the_change(tmp_path, capsys):
                   "--from", str(early)])
     assert "no state at generation 3" in capsys.readouterr().err
     assert not (tmp_path / "y").exists()
+    # a source missing a record, or whose checkpoint is of another configuration: one line,
+    # nothing written
+    broken = tmp_path / "broken"
+    shutil.copytree(tmp_path / "goal", broken)
+    (broken / "episodes" / "gen003.policy.npz").unlink()
+    other = tmp_path / "other"
+    exp.main(["--case", "goal", "--seed", "3", *SMALL, "--trials", "61", "--out", str(other)])
+    foreign = tmp_path / "foreign"
+    shutil.copytree(tmp_path / "goal", foreign)
+    shutil.copy(other / "checkpoint-gen003.npz", foreign / "checkpoint-gen003.npz")
+    for source, why in ((broken, "gen003.policy.npz"), (foreign, "another configuration")):
+        with pytest.raises(SystemExit) as err:
+            exp.main(["--case", "orbit", "--seed", "3", *SMALL, "--out", str(tmp_path / "z"),
+                      "--from", str(source)])
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert err.value.code == 2 and len(lines) == 1 and why in lines[0]
+        assert not (tmp_path / "z").exists()
 
 
 def test_refusals_write_nothing(tmp_path, capsys):
@@ -156,6 +177,7 @@ def test_refusals_write_nothing(tmp_path, capsys):
     ["--case", "goal", "--backend", "minimal", "--servo-profile", "tracking"],
     ["--case", "goal", "--servo-profile", "torque"],
     ["--case", "orbit", "--from", "nowhere", "--resume"],
+    ["--case", "goal", "--backend", "minimal", "--shadow"],
 ])
 def test_bad_arguments_exit_2_in_one_line_and_write_nothing(tmp_path, capsys, args):
     out = tmp_path / "never"
