@@ -246,7 +246,7 @@ def parser() -> argparse.ArgumentParser:
     add_override_argument(p)
     p.add_argument("--servo-profile", choices=("ramp", "tracking"), default="ramp",
                    help="physics: what the servos are told along a move: ramp = the stepping "
-                        "motors' angle (they lag <= 3.3 deg, arrive <= 0.15 s late; default), "
+                        "motors' angle (they lag <= 3.3 deg, arrive <= 0.17 s late; default), "
                         "tracking = with feedforward (<= 0.5 deg, <= 0.005 s)")
     p.add_argument("--shadow", action="store_true",
                    help="physics: run each generation's trials also on the minimal model, "

@@ -1,9 +1,10 @@
-"""Reproduce the paper's experiments at paper scale: several seeds, every preset, figures.
+"""Reproduce the paper's experiments at paper scale: several seeds, two presets, figures.
 
     python -m experiments.reproduce --out runs/reproduce
 
 Runs the arm experiment (both cases) and the leg-failure experiment for every seed and
-preset (each run in its own directory, resumed if unfinished, skipped if finished), then
+preset (by default ``paper`` and ``selective``; each run in its own directory, resumed if
+unfinished, skipped if finished), then
 draws Fig. 11 (the gain of every seed and their mean, per case and preset) and the legged
 robot's distance per step, and writes ``arm_summary.*`` (the gain at the generations the
 paper discusses) and ``legged_summary.*`` (distance / optimum at generations 100, 101,

@@ -76,11 +76,13 @@ def learn_generation(
 ) -> Generation:
     """Build this generation's exploration space, learn in it, and score its actions.
 
-    With a ``shadow`` task (another backend of the same task), its trials are run first from
-    copies of this generation's Q-table and random generator, so they meet the same choices
-    and obstacle phases until an outcome differs; the run itself is unchanged (tested). The
-    two trial statistics side by side say whether the backends' transitions, at the states
-    and actions this generation's learning visits, make its learning differ.
+    With a ``shadow`` task (another backend of the same task), its trials are run first
+    from copies of this generation's Q-table and random generator: the same table, subset
+    and random numbers, which stay in step for as long as the two backends' trials do (a
+    move of another duration puts the obstacle elsewhere; from the first outcome that
+    differs the draws part). The run itself is unchanged (tested). The two trial statistics
+    side by side say whether the backends' transitions, at the states and actions this
+    generation's learning visits, make its learning differ.
     """
     subset = build_closed_subset(population, task.initial_state, task.reach)
     shape = (subset.n_states, task.n_exterior, subset.n_actions)

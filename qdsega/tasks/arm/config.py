@@ -115,7 +115,7 @@ class ArmPhysicsConfig:
         "moves of the commonest actions (measured: 8 simulated 6x more moves, mostly unused)")
     servo_profile: Literal["ramp", "tracking"] = choice(
         "ramp", "what the servos are told along a move (qdsega.tasks.arm.servo): 'ramp' = the "
-        "stepping motor's angle (they lag <= 3.3 deg and arrive <= 0.15 s late); 'tracking' "
+        "stepping motor's angle (they lag <= 3.3 deg and arrive <= 0.17 s late); 'tracking' "
         "= a reference that arrives with the stepping motor, with velocity and "
         "inverse-dynamics feedforward (lag <= 0.5 deg, <= 0.005 s late)")
     accel_time_s: float = choice(
@@ -123,13 +123,20 @@ class ArmPhysicsConfig:
         "[s]; its own lag behind the stepping motor is 60 deg/s x 0.014 s / 2 = 0.42 deg")
     tracking_force_limit: float = choice(
         120.0, "tracking: the servos' force range [N m] (the model's is 40): starting the "
-        "straight arm's ten joints at once within 0.014 s takes 120 N m at the base")
+        "straight arm's ten joints at once within 0.014 s takes ~123 N m at the base "
+        "(mj_inverse), which sits at the limit for a few ms then")
+    feedforward_every_steps: int = choice(
+        10, "tracking: the arm's mass matrix and bias forces along the reference are "
+        "evaluated every 10 physics steps (20 ms: the pose turns <= 1.2 deg) and "
+        "interpolated; every step cost twice the move's simulation, the table is the same")
 
     def __post_init__(self) -> None:
         if self.tolerance_deg <= 0 or self.velocity_tolerance <= 0 or self.settle_timeout_s <= 0:
             raise ValueError("tolerances and the timeout must be > 0")
-        if min(self.record_every, self.nthread, self.prefetch, self.check_every_steps) < 1:
-            raise ValueError("record_every, nthread, prefetch and check_every_steps must be >= 1")
+        if min(self.record_every, self.nthread, self.prefetch, self.check_every_steps,
+               self.feedforward_every_steps) < 1:
+            raise ValueError("record_every, nthread, prefetch, check_every_steps and "
+                             "feedforward_every_steps must be >= 1")
         if self.servo_profile not in ("ramp", "tracking"):
             raise ValueError(f"servo_profile must be 'ramp' or 'tracking', got "
                              f"{self.servo_profile!r}")

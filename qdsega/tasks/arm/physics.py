@@ -126,6 +126,7 @@ class TransitionSimulator:
         self.joint_qpos = np.array([model.jnt_qposadr[model.joint(f"joint{k}").id]
                                     for k in range(1, arm.n_links + 1)])
         self.force_limit = model.actuator_forcerange[:, 1].copy()
+        self.scratch = mujoco.MjData(model)  # the feedforward's inverse dynamics
         self.force_sensor = np.array([model.sensor_adr[model.sensor(f"force{k}").id]
                                       for k in range(1, arm.n_links + 1)])
 
@@ -134,8 +135,10 @@ class TransitionSimulator:
         acting from ``times[k]`` (``ArmPhysicsConfig.servo_profile``, ``servo``)."""
         if self.config.servo_profile == "ramp":
             return ramp(q0, q1, self.arm.joint_speed, times)
-        return tracking_setpoints(self.model, self.joint_qpos, q0, q1, self.arm.joint_speed,
-                                  self.config.accel_time_s, times, self.batch.dt)
+        return tracking_setpoints(self.model, self.scratch, self.joint_qpos, q0, q1,
+                                  self.arm.joint_speed, self.config.accel_time_s, times,
+                                  self.batch.dt,
+                                  dynamics_every=self.config.feedforward_every_steps)
 
     def initial_state(self, q0: np.ndarray) -> np.ndarray:
         """``(nstate,)`` the arm at rest at the angles ``q0``, time 0."""

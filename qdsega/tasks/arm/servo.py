@@ -61,30 +61,51 @@ def smooth_ramp(q0: np.ndarray, q1: np.ndarray, omega: float, accel_time: float,
     return q0 + sign * s, sign * v, sign * a
 
 
-def tracking_setpoints(model: mujoco.MjModel, joint_qpos: np.ndarray, q0: np.ndarray,
-                       q1: np.ndarray, omega: float, accel_time: float, times: np.ndarray,
-                       dt: float) -> np.ndarray:
+def tracking_setpoints(model: mujoco.MjModel, data: mujoco.MjData, joint_qpos: np.ndarray,
+                       q0: np.ndarray, q1: np.ndarray, omega: float, accel_time: float,
+                       times: np.ndarray, dt: float, *, dynamics_every: int) -> np.ndarray:
     """``(len(times), n)`` setpoints of the ``tracking`` profile (module docstring): the
     control of step k, acting from ``times[k]`` for ``dt``, is the reference at mid-step.
 
+    The feedforward torque is the arm's inverse dynamics along the reference, ``M(q_ref)
+    a_ref + c(q_ref, v_ref)``: the acceleration exact at every step (it jumps where a joint
+    starts or stops), the mass matrix and the bias forces, which change slowly with the
+    pose, evaluated every ``dynamics_every`` steps (``mj_inverse``, ``mj_fullM``) and
+    interpolated linearly: one evaluation a step cost twice the move's simulation.
+
     The servos' gains are read from the model (``gainprm[0] = kp``, ``biasprm[2] = -kv``);
     the model must have one position actuator per joint in ``joint_qpos`` order and no
-    other degrees of freedom (the arm)."""
-    q, v, a = smooth_ramp(q0, q1, omega, accel_time, np.asarray(times) + dt / 2.0)
+    other degrees of freedom (the arm); ``data`` is scratch space of that model."""
+    t = np.asarray(times) + dt / 2.0
+    q, v, a = smooth_ramp(q0, q1, omega, accel_time, t)
     kp = model.actuator_gainprm[:, 0]
     kv = -model.actuator_biasprm[:, 2]
-    data = mujoco.MjData(model)
-    torque = np.empty_like(q)
-    # past the stepping motors' end the reference rests at q1: one torque (that of rest)
-    moving = int(np.searchsorted(np.asarray(times) + dt / 2.0,
-                                 np.abs(q1 - q0).max() / omega)) + 1
-    for k in range(min(moving, q.shape[0])):
+    n = len(joint_qpos)
+    # past the stepping motors' end the reference rests at q1 (no feedforward there)
+    moving = min(int(np.searchsorted(t, np.abs(q1 - q0).max() / omega)) + 1, len(t))
+    grid = np.unique(np.append(np.arange(0, moving, dynamics_every), moving - 1))
+    mass = np.empty((grid.size, n, n))
+    bias = np.empty((grid.size, n))
+    full = np.empty((model.nv, model.nv))
+    rows, cols = np.ix_(joint_qpos, joint_qpos)
+    for i, k in enumerate(grid):
         data.qpos[joint_qpos] = q[k]
         data.qvel[joint_qpos] = v[k]
-        data.qacc[joint_qpos] = a[k]
-        mujoco.mj_inverse(model, data)
-        torque[k] = data.qfrc_inverse[joint_qpos]
-    torque[moving:] = torque[moving - 1] if moving <= q.shape[0] else 0.0
+        data.qacc[:] = 0.0
+        mujoco.mj_inverse(model, data)  # with no acceleration: the bias forces alone
+        bias[i] = data.qfrc_inverse[joint_qpos]
+        mujoco.mj_fullM(model, data, full)
+        mass[i] = full[rows, cols]
+    # linear interpolation between the grid's points, for every step at once
+    steps = np.arange(moving)
+    right = np.clip(np.searchsorted(grid, steps, side="right"), 1, max(grid.size - 1, 1))
+    left = right - 1 if grid.size > 1 else np.zeros_like(right)
+    span = np.maximum(grid[right] - grid[left], 1)
+    w = np.clip((steps - grid[left]) / span, 0.0, 1.0)
+    m = mass[left] * (1.0 - w)[:, None, None] + mass[right] * w[:, None, None]
+    c = bias[left] * (1.0 - w)[:, None] + bias[right] * w[:, None]
+    torque = np.zeros_like(q)
+    torque[:moving] = np.einsum("kij,kj->ki", m, a[:moving]) + c
     return q + (kv * v + torque) / kp
 
 
@@ -140,8 +161,8 @@ def tracking_table(model: mujoco.MjModel, joint_qpos: np.ndarray, moves: list[tu
 
 def tracking_moves(rng: np.random.Generator, n_random: int, *, n_joints: int,
                    gene_angles: Any, gene_symbols: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The moves of the servos' table: every joint 0 -> 40 deg (the largest simultaneous
-    travel), and ``n_random`` moves between random gene angles."""
+    """The moves of the servos' table: every joint 0 -> 40 deg (the straight arm started
+    at once: the largest torque), and ``n_random`` moves between random gene angles."""
     out = [(np.zeros(n_joints), np.full(n_joints, math.radians(40.0)))]
     for _ in range(n_random):
         genes = rng.integers(0, gene_symbols, (2, n_joints))

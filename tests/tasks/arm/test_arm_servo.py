@@ -42,7 +42,11 @@ def test_the_smooth_reference_arrives_with_the_stepping_motor():
         # (to the midpoint rule's error where the acceleration jumps: |a| dt / 4)
         np.testing.assert_allclose(np.diff(q, axis=0) / dt, (v[1:] + v[:-1]) / 2,
                                    atol=np.abs(a).max() * dt / 4 + 1e-12)
-        assert np.abs(np.diff(v, axis=0)).max() <= np.abs(a).max() * dt * 1.0001
+        # ... and away from where it jumps (a joint starting, cruising, stopping), the
+        # acceleration is the speed's slope, with its sign
+        slope = np.diff(v, axis=0) / dt
+        steady = (a[1:] == a[:-1])
+        np.testing.assert_allclose(slope[steady], a[1:][steady], atol=1e-6 * np.abs(a).max())
         # never more than omega tau / 2 behind (or ahead of) the stepping motor
         assert np.abs(q - ramp(q0, q1, OMEGA, t)).max() <= OMEGA * tau / 2 + 1e-9
 
@@ -72,9 +76,10 @@ def test_tracking_servos_follow_the_stepping_motors_and_ramp_servos_lag():
     track, lagging = tables["tracking"], tables["ramp"]
     assert track["lag_deg"].max() <= 0.5 and track["overshoot_deg"].max() <= 0.1
     assert np.all(np.abs(track["duration_error_s"]) <= 0.02)
-    assert track["force"].max() <= ArmPhysicsConfig().tracking_force_limit + 1e-9
     assert lagging["lag_deg"].max() > 2.0 and lagging["duration_error_s"].min() > 0.05
-    assert lagging["force"].max() <= 40.0 + 1e-9  # the model's force range
+    # the ramp servos never reach the model's 40 N m in free space; the tracking ones start
+    # the straight arm at the 120 N m of their range (clamped: it takes ~123 N m)
+    assert lagging["force"].max() < 30.0 and track["force"].max() > 100.0
 
 
 def test_a_tracking_servo_pushed_against_a_wall_fails_with_the_penalty():
