@@ -8,7 +8,8 @@ Writes, in ``--out``: ``transitions.csv`` (one row a transition, both backends' 
 backend), ``figures/*.png`` and, last, ``summary.json`` (errors before and after
 calibration on held-out transitions, the tumble verdicts' confusion matrix, the two tumble
 rules compared, the transfer table). Physics is computed in chunks and kept in
-``transitions.partial.csv``, so a killed run continues with ``--resume``.
+``transitions.partial.csv``, so a killed run continues with ``--resume`` (with the options
+it was started with: ``options.json``).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from qdsega.cli import OneLineParser, fail, versions
-from qdsega.io import read_csv, write_csv, write_json
+from qdsega.io import read_csv, read_json, write_csv, write_json
 
 ROBOTS = ("legged", "arm")
 CHUNK = 64  # transitions simulated between two saves of the partial table
@@ -83,6 +84,18 @@ def main(argv: list[str] | None = None) -> int:
              prog=prog)
     if args.out.exists() and any(args.out.iterdir()) and not args.resume:
         fail(f"--out {args.out} is not empty; add --resume to continue a comparison", prog=prog)
+    # a resumed comparison must go on with the options its partial table was made with
+    options = {"robot": args.robot, "random": args.random, "seed": args.seed,
+               "broken_legs": args.broken_legs, "servo_profile": args.servo_profile,
+               "runs": [str(r) for r in args.runs]}
+    kept = args.out / "options.json"
+    if args.resume and kept.exists():
+        differ = [k for k, v in read_json(kept).items() if options.get(k) != v]
+        if differ:
+            fail(f"--out {args.out} was started with other options ({', '.join(differ)}); "
+                 "resume it with the same ones, or choose another directory", prog=prog)
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_json(kept, options)
     if args.robot == "legged":
         from experiments.compare_legged import compare
     else:

@@ -50,6 +50,29 @@ def test_legged_comparison_writes_every_output_and_resumes(tmp_path, legged_run,
     assert read_json(part / "summary.json")["calibration"] == summary["calibration"]
 
 
+def test_a_comparison_resumes_only_with_its_own_options(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(exp, "CHUNK", 4)
+    out = tmp_path / "cmp"
+    args = ["--robot", "arm", "--random", "8", "--quiet", "--out", str(out)]
+    real = exp.simulate_in_chunks
+
+    def killed(pairs, rows_of, out, **kw):  # dies after the first chunk is kept
+        real(pairs[:4], rows_of, out, **kw)
+        raise SystemExit(9)
+
+    monkeypatch.setattr(exp, "simulate_in_chunks", killed)
+    with pytest.raises(SystemExit):
+        exp.main(args)
+    monkeypatch.setattr(exp, "simulate_in_chunks", real)
+    before = sorted(p.name for p in out.iterdir())
+    for other in (["--servo-profile", "tracking"], ["--random", "9"], ["--seed", "1"]):
+        with pytest.raises(SystemExit) as err:
+            exp.main([*args, "--resume", *other])
+        assert err.value.code == 2 and "other options" in capsys.readouterr().err
+        assert sorted(p.name for p in out.iterdir()) == before
+    assert exp.main([*args, "--resume"]) == 0
+
+
 def test_arm_comparison_carries_a_kept_q_table_to_both_backends(tmp_path):
     run = tmp_path / "arm"
     arm_exp.main(["--case", "orbit", "--backend", "minimal", "--preset", "selective", "--seed",
