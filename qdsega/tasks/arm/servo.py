@@ -98,8 +98,11 @@ def tracking_setpoints(model: mujoco.MjModel, data: mujoco.MjData, joint_qpos: n
         mass[i] = full[rows, cols]
     # linear interpolation between the grid's points, for every step at once
     steps = np.arange(moving)
-    right = np.clip(np.searchsorted(grid, steps, side="right"), 1, max(grid.size - 1, 1))
-    left = right - 1 if grid.size > 1 else np.zeros_like(right)
+    if grid.size == 1:  # no motion (the move is one step long): that point alone
+        left = right = np.zeros(moving, dtype=np.int64)
+    else:
+        right = np.clip(np.searchsorted(grid, steps, side="right"), 1, grid.size - 1)
+        left = right - 1
     span = np.maximum(grid[right] - grid[left], 1)
     w = np.clip((steps - grid[left]) / span, 0.0, 1.0)
     m = mass[left] * (1.0 - w)[:, None, None] + mass[right] * w[:, None, None]

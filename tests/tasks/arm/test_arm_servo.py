@@ -64,6 +64,20 @@ def test_one_joint_by_hand(profile, late):
     assert np.abs(tr.angles[:, np.arange(10) != 2]).max() <= TOL
 
 
+@pytest.mark.parametrize("profile", ["ramp", "tracking"])
+def test_a_move_to_where_the_arm_is_and_a_short_one(profile):
+    # an action equal to the state (no travel) and a 10-deg move of one joint (0.17 s,
+    # shorter than the feedforward's 10-step grid twice over)
+    q = np.radians(np.linspace(-40, 40, 10))
+    short = q.copy()
+    short[4] += math.radians(10)
+    still, step = simulator(profile).simulate(np.stack([q, q]), np.stack([q, short]))
+    assert still.reason == step.reason == LowerAgentReason.REACHED
+    np.testing.assert_allclose(still.angles, np.broadcast_to(q, still.angles.shape), atol=TOL)
+    np.testing.assert_allclose(step.angles[-1], short, atol=TOL)
+    assert still.duration <= 0.2 and step.duration <= 10 / 60 + 0.2
+
+
 def test_tracking_servos_follow_the_stepping_motors_and_ramp_servos_lag():
     moves = tracking_moves(np.random.default_rng(1), 5, n_joints=10,
                            gene_angles=lambda g: gene_angles(g, CFG),
