@@ -38,10 +38,11 @@ def saved_policies(runs: list[Path]) -> list[dict[str, Any]]:
         found = {int(p.name[3:6]): read_npz(p) for p in sorted(
             (run / "episodes").glob("gen*.policy.npz"))}  # qdsega.policy
         ck = run / "checkpoint.npz"
-        total = exp["generations_before"] + exp["generations_after"]
-        if total not in found and ck.exists() and "mem_q" in (ck_data := read_npz(ck)):
-            found[total] = {"states": ck_data["mem_states"], "actions": ck_data["mem_actions"],
-                            "q": ck_data["mem_q"]}
+        if ck.exists() and "mem_q" in (ck_data := read_npz(ck)):
+            # the state after its last generation done (a run may have stopped early)
+            last = int(ck_data["generation"])
+            found.setdefault(last, {"states": ck_data["mem_states"],
+                                    "actions": ck_data["mem_actions"], "q": ck_data["mem_q"]})
         for gen, pol in sorted(found.items()):
             section = "arm_before" if gen <= exp["generations_before"] else "arm_after"
             out.append({"run": run, "generation": gen, "backend": exp["backend"],

@@ -92,6 +92,16 @@ def test_arm_comparison_carries_a_kept_q_table_to_both_backends(tmp_path):
     assert summary["servo_profile"] == "ramp" and max(summary["servo_tracking"]["lag_deg"]) > 2
 
 
+def test_a_stopped_runs_kept_table_is_named_by_its_own_generation(tmp_path):
+    from experiments.compare_arm import saved_policies
+
+    run = tmp_path / "arm"
+    arm_exp.main(["--case", "goal", "--backend", "minimal", "--preset", "selective", "--seed",
+                  "2", "--trials", "40", "--generations-before", "3", "--generations-after",
+                  "2", "--quiet", "--out", str(run)], stop_after=2)
+    assert [p["generation"] for p in saved_policies([run])] == [2]  # not the schedule's 5
+
+
 def test_arm_comparison_with_tracking_servos(tmp_path):
     out = tmp_path / "cmp"
     assert exp.main(["--robot", "arm", "--random", "8", "--servo-profile", "tracking",
