@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -20,6 +21,9 @@ from qdsega.tasks.arm.crosscheck import (
     random_pairs,
 )
 from qdsega.tasks.arm.task import ArmTask
+
+if TYPE_CHECKING:
+    from qdsega.tasks.arm.physics import ArmPhysics
 
 
 def arm_config(record: dict[str, Any]) -> ArmConfig:
@@ -83,11 +87,9 @@ def transfer_rows(policies: list[dict[str, Any]], fit: dict[str, float],
     return out
 
 
-def servo_tracking(physics: Any, config: ArmConfig, seed: int) -> dict[str, Any]:
+def servo_tracking(physics: ArmPhysics, config: ArmConfig, seed: int) -> dict[str, Any]:
     """The servos against the stepping motors on 20 moves (every joint 0 -> 40 deg, and 19
     random ones), per joint (``qdsega.tasks.arm.servo.tracking_table``)."""
-    import math
-
     from qdsega.tasks.arm.servo import tracking_moves, tracking_table
     from qdsega.tasks.arm.task import gene_angles
 

@@ -23,6 +23,7 @@ motion in two ways (``ArmPhysicsConfig.servo_profile``):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import mujoco
@@ -112,8 +113,12 @@ def tracking_setpoints(model: mujoco.MjModel, data: mujoco.MjData, joint_qpos: n
     return q + (kv * v + torque) / kp
 
 
-def tracking_table(model: mujoco.MjModel, joint_qpos: np.ndarray, moves: list[tuple],
-                   setpoints: Any, *, omega: float, tolerance: float,
+Move = tuple[np.ndarray, np.ndarray]  # joint angles from, to [rad]
+
+
+def tracking_table(model: mujoco.MjModel, joint_qpos: np.ndarray, moves: list[Move],
+                   setpoints: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray], *,
+                   omega: float, tolerance: float,
                    velocity_tolerance: float, horizon: float = 0.5) -> dict[str, Any]:
     """How the servos follow the stepping motors on ``moves`` (pairs of joint angles from
     rest), simulated step by step with the controls ``setpoints(q0, q1, times)``.
@@ -163,7 +168,8 @@ def tracking_table(model: mujoco.MjModel, joint_qpos: np.ndarray, moves: list[tu
 
 
 def tracking_moves(rng: np.random.Generator, n_random: int, *, n_joints: int,
-                   gene_angles: Any, gene_symbols: int) -> list[tuple[np.ndarray, np.ndarray]]:
+                   gene_angles: Callable[[np.ndarray], np.ndarray], gene_symbols: int
+                   ) -> list[Move]:
     """The moves of the servos' table: every joint 0 -> 40 deg (the straight arm started
     at once: the largest torque), and ``n_random`` moves between random gene angles."""
     out = [(np.zeros(n_joints), np.full(n_joints, math.radians(40.0)))]
