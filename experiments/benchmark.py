@@ -290,7 +290,8 @@ def main(argv: list[str] | None = None) -> int:
                         "10 and 30 minutes), compare-arm, compare-legged (compare_models)")
     p.add_argument("--case", choices=("goal", "orbit"), default="goal")
     p.add_argument("--preset", choices=sorted(set(arm.PRESETS) | set(legged.PRESETS)),
-                   default="paper", help="the experiments' preset (elitist, centred: legged only)")
+                   default="paper", help="the experiments' preset (centred: legged only; "
+                   "elitist is each robot's own)")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     which = [w for w in args.which.split(",") if w]
