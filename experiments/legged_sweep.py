@@ -48,6 +48,7 @@ from qdsega.cli import (
 )
 from qdsega.io import read_csv, read_json, write_csv
 from qdsega.rundir import CONFIG, SUMMARY, RunDirError, check_writable, config_digest
+from qdsega.stats import bootstrap_interval, wilson_interval
 from qdsega.tasks.legged.config import PRESETS
 from qdsega.tasks.legged.task import legs_2_and_8_drives
 
@@ -56,7 +57,6 @@ MAX_JOBS = 1024
 BAR_RATIO = 0.9
 BAR_DRIFT = 0.1
 WINDOW = 10  # generations 91-100 and 191-200
-BOOTSTRAP_RESAMPLES = 10_000
 SCHEDULE = legged.LeggedExperimentConfig()  # the paper's 100 + 100 generations
 
 
@@ -144,8 +144,9 @@ def _window_ratio(rows: list[dict], first: int, last: int) -> float:
                           for r in sel]))
 
 
-def summarise_run(path: Path, preset: str, seed: int) -> dict[str, Any]:
-    """The row of one run: the issue's windows, generation 101 and 200, drift, diagnosis."""
+def summarise_run(path: Path, preset: str, seed: int, *, policy: bool = True) -> dict[str, Any]:
+    """The row of one run: the issue's windows, generation 101 and 200, drift, diagnosis;
+    with ``policy``, what the minimal model's optimal policy makes of its last action set."""
     rows = read_csv(path / "metrics.csv")
     by_gen = {int(r["generation"]): r for r in rows}
     last = max(by_gen)
@@ -172,7 +173,7 @@ def summarise_run(path: Path, preset: str, seed: int) -> dict[str, Any]:
         episode = read_json(path / "episodes" / f"gen{last:03d}.json")
         leg2, leg8, others = legs_2_and_8_drives(episode["leg_states"], episode["broken_legs"])
         out.update({"drives_leg2": leg2, "drives_leg8": leg8, "drives_others_mean": others})
-    if last > before:  # what the reward asks of the last action set (ceiling.py)
+    if policy and last > before:  # what the reward asks of the last action set (ceiling.py)
         out[f"policy_{last}"], out[f"policy_drift_{last}"] = optimal_policy_columns(path)
     if "ceiling_ratio" in end:
         for g in sorted({before, last}):
@@ -214,26 +215,6 @@ def optimal_policy_columns(path: Path) -> tuple[float, float]:
     except ValueError:  # moments not whole units
         return unknown
     return per_step / task.optimal_distance_per_step(), drift
-
-
-def bootstrap_interval(values: np.ndarray, *, seed: int = 0) -> tuple[float, float]:
-    """95 % percentile bootstrap interval of the mean (a fixed generator: reproducible)."""
-    values = np.asarray(values, dtype=float)
-    if values.size < 2:
-        return float("nan"), float("nan")
-    rng = np.random.default_rng(seed)
-    means = rng.choice(values, size=(BOOTSTRAP_RESAMPLES, values.size)).mean(axis=1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
-
-
-def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95 % Wilson score interval of a proportion k / n."""
-    if n == 0:
-        return float("nan"), float("nan")
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return float(centre - half), float(centre + half)
 
 
 def summarise(out: Path, presets: list[str], seeds: list[int]) -> str:

@@ -1,23 +1,41 @@
-"""Reproduce the paper's experiments at paper scale: several seeds, two presets, figures.
+"""Reproduce the paper's experiments: every run a task of a resumable sweep on Dask, then a report.
 
     python -m experiments.reproduce --out runs/reproduce
+    python -m experiments.reproduce --backend both --seeds 0-9 --out runs/both --workers 2
+    python -m experiments.reproduce --backend physics --out runs/phys --scheduler tcp://host:8786
 
-Runs the arm experiment (both cases) and the leg-failure experiment for every seed and
-preset (by default ``paper`` and ``selective``; each run in its own directory, resumed if
-unfinished, skipped if finished), then
-draws Fig. 11 (the gain of every seed and their mean, per case and preset) and the legged
-robot's distance per step, and writes ``arm_summary.*`` (the gain at the generations the
-paper discusses) and ``legged_summary.*`` (distance / optimum at generations 100, 101,
-200, drift, tumbling, and how often legs 2 and 8 drive), per seed.
+Every run (robot x case x preset x seed x backend) is one task on Dask distributed: a
+``LocalCluster`` of ``--workers`` processes (one a core by default, one thread each), or the
+cluster of ``--scheduler`` (the same code). Each run is a plain experiment run in
+``OUT/ROBOT/BACKEND/PRESET[/CASE]/seedN``, the files ``experiments.arm_environment_change``
+or ``experiments.legged_leg_failure`` write by hand with the same options (``sweep.json``
+has each run's command). An arm orbit-change run takes its generations before the change
+from the goal-change run of the same seed (``--from``: the same generations, file for
+file), so the arm's goal run is two tasks: to the change, then on to the end, beside the
+orbit run.
+
+A finished run is kept and skipped; an unfinished one resumes from its checkpoint. Kill
+the sweep (Ctrl-C, or its whole process group) and start it again: nothing is lost but the
+generations that were running. Then ``report.md`` is written from the runs' files alone
+(``python -m experiments.report --out OUT`` rebuilds it): the paper's claims, seed by seed
+and with 95 % intervals, per backend and preset; the figures; provenance.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses
+import importlib.util
+import io
+import logging
 import os
+import shutil
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
@@ -33,15 +51,250 @@ from qdsega.cli import (
     out_dir,
     trials_int,
 )
-from qdsega.io import read_csv, read_json, write_csv
-from qdsega.rundir import CONFIG, SUMMARY, RunDirError, check_writable
+from qdsega.io import read_csv, read_json, write_json
+from qdsega.rundir import CONFIG, METRICS, SUMMARY, RunDirError, check_writable, in_use
 from qdsega.tasks.arm.config import PRESETS as ARM_PRESETS
 from qdsega.tasks.legged.config import PRESETS as LEGGED_PRESETS
-from qdsega.tasks.legged.task import leg_transition_counts, legs_2_and_8_drives
 
 ARM_CASES = ("goal", "orbit")
+EXPERIMENTS = ("arm", "legged")
+BACKENDS = ("minimal", "physics")
 MAX_SEEDS = 1000  # seeds in one sweep
-MAX_JOBS = 1024
+MAX_WORKERS = 1024
+SWEEP = "sweep.json"  # the sweep's plan: every run, its options and its command
+#: the main job's presets: the paper's literal reading and its variant
+DEFAULT_PRESETS = ("paper", "selective")
+HEARTBEAT_S = 60.0  # a progress line at least this often when stderr is not a terminal
+LOCK_POLL_S = 5.0  # how often a task looks whether another process still holds its run
+
+
+@dataclass(frozen=True)
+class Scale:
+    """The generations and trials of every run of a sweep (``None``: the experiment's own
+    defaults, the paper's)."""
+
+    name: str
+    arm: tuple[int, int, int] | None  # generations before, after the change; trials
+    legged: tuple[int, int, int] | None
+    reason: str
+
+    def options(self, experiment: str) -> list[str]:
+        counts = self.arm if experiment == "arm" else self.legged
+        if counts is None:
+            return []
+        before, after, trials = counts
+        return ["--generations-before", str(before), "--generations-after", str(after),
+                "--trials", str(trials)]
+
+
+SCALES = {s.name: s for s in (
+    Scale("paper", None, None, "the paper's schedules: 30 + 20 x 1000 (arm), 100 + 100 x "
+          "10000 (legged)"),
+    Scale("smoke", (3, 2, 40), (3, 2, 150), "minutes: every path of the sweep and the "
+          "report, on both backends; the claims mean nothing at this size"),
+)}
+
+
+@dataclass(frozen=True)
+class SweepRun:
+    """One run of the sweep: which experiment, backend, preset, case and seed, and the
+    options of its scale."""
+
+    experiment: str  # "arm" | "legged"
+    backend: str
+    preset: str
+    seed: int
+    case: str = ""  # the arm's: "goal" | "orbit"
+    options: tuple[str, ...] = ()  # the scale's (and --trials') options
+
+    @property
+    def path(self) -> str:
+        """Its directory under the sweep's OUT (also its task's name)."""
+        parts = [self.experiment, self.backend, self.preset, self.case, f"seed{self.seed}"]
+        return "/".join(p for p in parts if p)
+
+    def argv(self) -> list[str]:
+        """The experiment's options of this run, without ``--out``."""
+        case = ["--case", self.case] if self.case else []
+        return [*case, "--backend", self.backend, "--preset", self.preset, "--seed",
+                str(self.seed), *self.options]
+
+    def command(self, out: Path) -> str:
+        module = arm if self.experiment == "arm" else legged
+        return " ".join(["python", "-m", module.__name__, *self.argv(), "--out",
+                         str(out / self.path)])
+
+    def generations(self) -> int:
+        """Its generations (from the options, else the experiment's defaults)."""
+        opts = dict(zip(self.options[::2], self.options[1::2], strict=True))
+        default = (arm.ArmExperimentConfig(case="goal") if self.experiment == "arm"
+                   else legged.LeggedExperimentConfig())
+        return (int(opts.get("--generations-before", default.generations_before))
+                + int(opts.get("--generations-after", default.generations_after)))
+
+    def generations_before(self) -> int:
+        opts = dict(zip(self.options[::2], self.options[1::2], strict=True))
+        return int(opts.get("--generations-before",
+                            arm.ArmExperimentConfig(case="goal").generations_before))
+
+
+def plan(*, experiments: list[str], backends: list[str], presets: list[str],
+         seeds: list[int], scale: Scale, trials: int | None) -> list[SweepRun]:
+    """Every run of a sweep, the longest first (legged physics, arm physics, then the
+    minimal backend), so the workers stay busy to the end."""
+    extra = [] if trials is None else ["--trials", str(trials)]
+    runs = []
+    for backend in sorted(backends, key=lambda b: b != "physics"):
+        for experiment in sorted(experiments, key=lambda e: e != "legged"):
+            opts = scale.options(experiment)
+            if extra:
+                opts = [*opts[:-2], *extra] if "--trials" in opts else [*opts, *extra]
+            for preset in presets:
+                for seed in seeds:
+                    cases = ARM_CASES if experiment == "arm" else ("",)
+                    runs += [SweepRun(experiment, backend, preset, seed, case, tuple(opts))
+                             for case in cases]
+    return runs
+
+
+def _generations_done(path: Path) -> int:
+    try:
+        return len(read_csv(path / METRICS))
+    except (OSError, ValueError):
+        return 0
+
+
+def run_part(out: str, run: SweepRun, *, stop_after: int | None = None,
+             start_from: SweepRun | None = None, after: Any = None) -> dict[str, Any]:
+    """One task, in a worker: ``run`` in ``OUT/run.path`` until ``stop_after`` generations
+    (or the end), skipped when done, resumed when unfinished, else started (from the state
+    of ``start_from`` before the change with ``--from``). ``after``: the task it waits for.
+    Raises RuntimeError with the run's one-line error when it fails."""
+    del after  # only orders the tasks
+    path = Path(out) / run.path
+    if (path / SUMMARY).exists() or (stop_after is not None
+                                     and _generations_done(path) >= stop_after):
+        return {"path": run.path, "ran": False}
+    while in_use(path):  # e.g. a worker of a sweep killed a moment ago: wait until it ends
+        time.sleep(LOCK_POLL_S)
+    argv = [*run.argv(), "--out", str(path), "--quiet"]
+    if (path / CONFIG).exists():
+        argv.append("--resume")
+    elif start_from is not None:
+        if path.exists():  # a copy killed before its config.json: nothing of it to keep
+            shutil.rmtree(path)
+        argv += ["--from", str(Path(out) / start_from.path)]
+    module = arm if run.experiment == "arm" else legged
+    errors = io.StringIO()
+    start = time.perf_counter()
+    try:
+        with contextlib.redirect_stderr(errors):
+            module.main(argv, stop_after=stop_after)
+    except SystemExit as exit_:
+        if exit_.code:
+            message = errors.getvalue().strip().splitlines()
+            raise RuntimeError(f"{run.path}: {message[-1] if message else exit_.code}") from None
+    return {"path": run.path, "ran": True, "wall_s": round(time.perf_counter() - start, 1)}
+
+
+def open_client(*, scheduler: str | None, workers: int):
+    """A Dask client: of the cluster at ``scheduler``, or of a new ``LocalCluster`` of
+    ``workers`` processes with one thread each (a run is single-threaded Python and numba;
+    MuJoCo's batches release the GIL on their own threads)."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler, timeout="10s")
+    has_dashboard = importlib.util.find_spec("bokeh") is not None
+    cluster = LocalCluster(
+        n_workers=workers, threads_per_worker=1, processes=True,
+        # no memory limit: a run bounds its own memory, and a worker Dask kills at its
+        # limit would lose the generation in progress
+        memory_limit=0, silence_logs=logging.ERROR,
+        dashboard_address=":0" if has_dashboard else None)
+    return Client(cluster)
+
+
+def dashboard(client) -> str:
+    if client.cluster is not None and importlib.util.find_spec("bokeh") is None:
+        return ""
+    try:
+        return client.dashboard_link or ""
+    except Exception:  # noqa: BLE001 - no dashboard is no error
+        return ""
+
+
+def submit(client, out: Path, runs: list[SweepRun]) -> dict[Any, SweepRun]:
+    """The sweep's tasks, each keyed by its run's path; returns future -> run of the tasks
+    that end a run (an arm goal run's first part only orders the others)."""
+    by_path = {r.path: r for r in runs}
+    ends: dict[Any, SweepRun] = {}
+    firsts: dict[str, Any] = {}
+    for priority, run in zip(range(len(runs), 0, -1), runs, strict=True):
+        if run.experiment == "arm":
+            goal = dataclasses.replace(run, case="goal")
+            b = goal.generations_before()
+            if goal.path not in firsts:
+                firsts[goal.path] = client.submit(run_part, str(out), goal, stop_after=b,
+                                                  key=f"{goal.path}@{b}", pure=False,
+                                                  priority=priority + len(runs))
+            start_from = by_path.get(goal.path) if run.case == "orbit" else None
+            future = client.submit(run_part, str(out), run, start_from=start_from,
+                                   after=firsts[goal.path], key=run.path, pure=False,
+                                   priority=priority)
+        else:
+            future = client.submit(run_part, str(out), run, key=run.path, pure=False,
+                                   priority=priority)
+        ends[future] = run
+    return ends
+
+
+def _running(out: Path, paths: set[str]) -> set[str]:
+    """The runs a process is in now: each holds its directory's lock while it runs."""
+    return {p for p in paths if in_use(out / p)}
+
+
+def progress(client, out: Path, ends: dict[Any, SweepRun]) -> list[str]:
+    """Wait for every task, showing runs done / running / left (a bar on a terminal, a line
+    at each run's end and every ``HEARTBEAT_S`` in a log); returns the failed runs' errors,
+    each printed as it happens."""
+    from dask.distributed import wait
+
+    total, failures = len(ends), []
+    paths = {r.path: r for r in ends.values()}
+    link = dashboard(client)
+    tty = sys.stderr.isatty()
+    bar = tqdm(total=total, desc="runs", unit="run", disable=not tty, dynamic_ncols=True)
+    pending, done, last = set(ends), 0, 0.0
+    while pending:
+        try:
+            finished, pending = wait(pending, timeout=1.0 if tty else HEARTBEAT_S,
+                                     return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            finished = set()
+        for future in finished:
+            done += 1
+            if future.status == "error":
+                err = future.exception()
+                message = str(err) if isinstance(err, RuntimeError) else \
+                    f"{ends[future].path}: {type(err).__name__}: {err}"
+                failures.append(message)
+                tqdm.write(f"failed: {message}", file=sys.stderr)
+        running = _running(out, {ends[f].path for f in pending})
+        now = time.monotonic()
+        if tty:
+            bar.update(len(finished))
+            bar.set_postfix_str(f"{len(running)} running" + (f", {link}" if link else ""))
+        elif finished or now - last >= HEARTBEAT_S:
+            last = now
+            where = ", ".join(f"{p} {_generations_done(out / p)}/{paths[p].generations()}"
+                              for p in sorted(running))
+            print(f"{time.strftime('%H:%M:%S')} runs: {done}/{total} done, {len(running)} "
+                  f"running, {total - done - len(running)} left"
+                  + (f" ({where})" if where else "") + (f"; dashboard {link}" if link else ""),
+                  file=sys.stderr, flush=True)
+    bar.close()
+    return failures
 
 
 def _seeds(text: str) -> list[int]:
@@ -60,208 +313,112 @@ def _seeds(text: str) -> list[int]:
     if lo < 0 or hi > MAX_SEED or count > MAX_SEEDS:
         raise argparse.ArgumentTypeError(f"seeds must be 0 to 2^63-1, at most {MAX_SEEDS} of "
                                          f"them; got {text!r}")
-    return list(range(lo, hi + 1)) if "-" in text else values
+    return list(range(lo, hi + 1)) if "-" in text else list(dict.fromkeys(values))
 
 
-EXPERIMENTS = ("arm", "legged")
+def _names(allowed: tuple[str, ...] | list[str], what: str):
+    def parse(text: str) -> list[str]:
+        names = list(dict.fromkeys(v for v in text.split(",") if v))
+        if not names or any(n not in allowed for n in names):
+            raise argparse.ArgumentTypeError(f"{what} are {', '.join(allowed)}; got {text!r}")
+        return names
+    return parse
 
 
-def _experiments(text: str) -> list[str]:
-    names = [v for v in text.split(",") if v]
-    if not names or any(n not in EXPERIMENTS for n in names):
-        raise argparse.ArgumentTypeError(f"experiments are {', '.join(EXPERIMENTS)}; got {text!r}")
-    return names
+def _backends(text: str) -> list[str]:
+    return list(BACKENDS) if text == "both" else _names(BACKENDS, "backends")(text)
 
 
-#: the main job's presets: the paper's literal reading and its variant
-DEFAULT_PRESETS = ("paper", "selective")
-
-
-def _presets(text: str) -> list[str]:
-    names = [v for v in text.split(",") if v]
-    unknown = [n for n in names if n not in ARM_PRESETS or n not in LEGGED_PRESETS]
-    if unknown or not names:
-        both = [n for n in ARM_PRESETS if n in LEGGED_PRESETS]
-        raise argparse.ArgumentTypeError(f"unknown preset(s) {unknown}; both robots have: "
-                                         f"{', '.join(both)}")
-    return names
-
-
-def arm_run_dir(out: Path, preset: str, case: str, seed: int) -> Path:
-    return out / "arm" / preset / case / f"seed{seed}"
-
-
-def legged_run_dir(out: Path, preset: str, seed: int) -> Path:
-    return out / "legged" / preset / f"seed{seed}"
-
-
-def _run(job: tuple[str, Path, list[str]]) -> Path:
-    """One experiment run; finished ones are skipped, unfinished ones resumed."""
-    experiment, run_dir, argv = job
-    if (run_dir / SUMMARY).exists():
-        return run_dir
-    argv = [*argv, "--out", str(run_dir), "--quiet"]
-    if (run_dir / CONFIG).exists():
-        argv.append("--resume")
-    (arm if experiment == "arm" else legged).main(argv)
-    return run_dir
-
-
-def summarise_legged(out: Path, presets: list[str], seeds: list[int], before: int,
-                     total: int) -> list[dict]:
-    """Per seed: distance / optimum at 100, 101, 200; drift; tumbling; legs 2 and 8."""
-    from qdsega import plots
-
-    rows = []
-    for preset in presets:
-        runs = {}
-        for seed in seeds:
-            run_dir = legged_run_dir(out, preset, seed)
-            metrics = read_csv(run_dir / "metrics.csv")
-            runs[f"seed {seed}"] = metrics
-            by_gen = {int(r["generation"]): r for r in metrics}
-
-            def ratio(g, by_gen=by_gen):
-                r = by_gen[g]
-                return float(r["distance_per_step"]) / float(r["optimal_distance_per_step"])
-
-            states = read_json(run_dir / "episodes" / f"gen{total:03d}.json")["leg_states"]
-            returns = leg_transition_counts(states, 2, 1)
-            broken = read_json(run_dir / "config.json")["experiment_config"]["broken_legs"]
-            leg2, leg8, others = legs_2_and_8_drives(states, broken)
-            rows.append({
-                "preset": preset, "seed": seed,
-                f"ratio_{before}": ratio(before), f"ratio_{before + 1}": ratio(before + 1),
-                f"ratio_{total}": ratio(total),
-                f"lateral_per_step_{total}": float(by_gen[total]["lateral_per_step"]),
-                f"tumble_rate_{total}": float(by_gen[total]["tumble_rate"]),
-                "drives_leg2": leg2, "drives_leg8": leg8, "drives_other_working_mean": others,
-                "ground_returns_total": int(returns.sum()),
-            })
-        plots.plot_distance(runs, change_after=before, path=out / f"legged_distance_{preset}.png",
-                            mean=True, title=f"Legged robot, preset {preset}: greedy distance "
-                                             "per step")
-    write_csv(out / "legged_summary.csv", rows)
-    if rows:
-        head = list(rows[0])
-        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-        for r in rows:
-            lines.append("| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v)
-                                           for v in r.values()) + " |")
-        (out / "legged_summary.md").write_text("\n".join(lines) + "\n")
-    return rows
-
-
-def summarise_arm(out: Path, presets: list[str], seeds: list[int], before: int) -> list[dict]:
-    """Per-seed gains at the generations the paper discusses, and figures per preset."""
-    from qdsega import plots
-
-    marks = (before, before + 1, before + 2, before + 5, before + 20)
-    rows = []
-    for preset in presets:
-        import matplotlib.pyplot as plt
-
-        fig, axes = plt.subplots(1, 2, figsize=(13, 4.5), sharey=True)
-        for ax, case in zip(axes, ARM_CASES, strict=True):
-            runs = {}
-            for seed in seeds:
-                metrics = read_csv(arm_run_dir(out, preset, case, seed) / "metrics.csv")
-                runs[f"seed {seed}"] = metrics
-                gain = {int(r["generation"]): float(r["gain"]) for r in metrics}
-                after = [g for g in sorted(gain) if g > before and gain[g] > 0]
-                first_before = [g for g in sorted(gain) if g <= before and gain[g] > 0]
-                rows.append({
-                    "preset": preset, "case": case, "seed": seed,
-                    **{f"gain_{g}": gain.get(g, float("nan")) for g in marks},
-                    "first_positive_before": first_before[0] if first_before else "",
-                    "first_positive_after": after[0] if after else "",
-                })
-            plots.plot_gain(runs, change_after=before, path=None, mean=True, ax=ax,
-                            title=f"{case} change, preset {preset}")
-        fig.suptitle("Arm: transition of gains (Fig. 11)")
-        fig.tight_layout()
-        fig.savefig(out / f"arm_gain_{preset}.png", dpi=120)
-        plt.close(fig)
-    write_csv(out / "arm_summary.csv", rows)
-    (out / "arm_summary.md").write_text(_markdown(rows, marks))
-    return rows
-
-
-def _markdown(rows: list[dict], marks: tuple[int, ...]) -> str:
-    head = ["preset", "case", "seed", *[f"gain {g}" for g in marks], "first > 0 before",
-            "first > 0 after"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in rows:
-        cells = [r["preset"], r["case"], str(r["seed"]),
-                 *[f"{r[f'gain_{g}']:+.2f}" for g in marks],
-                 str(r["first_positive_before"]), str(r["first_positive_after"])]
-        lines.append("| " + " | ".join(cells) + " |")
-    lines.append("")
-    for preset in dict.fromkeys(r["preset"] for r in rows):
-        for case in ARM_CASES:
-            sel = [r for r in rows if r["preset"] == preset and r["case"] == case]
-            learned = [r for r in sel if r[f"gain_{marks[0]}"] > 0]
-            stays = sum(1 for r in learned if r[f"gain_{marks[1]}"] > 0)
-            again = [r["first_positive_after"] for r in learned if r["first_positive_after"] != ""]
-            lines.append(f"- {preset}/{case}: learned the normal task (gain > 0 at generation "
-                         f"{marks[0]}) in {len(learned)}/{len(sel)} seeds; of those, gain > 0 at "
-                         f"generation {marks[1]} in {stays}/{len(learned)}, and gain > 0 again "
-                         f"after the change in {len(again)}/{len(learned)} (first at "
-                         f"{', '.join(map(str, again)) or '-'})")
-    return "\n".join(lines) + "\n"
+BOTH_PRESETS = [n for n in ARM_PRESETS if n in LEGGED_PRESETS]
 
 
 def parser() -> argparse.ArgumentParser:
-    p = OneLineParser(prog="python -m experiments.reproduce", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="python -m experiments.reproduce",
+                      description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=out_dir, required=True)
+    p.add_argument("--backend", type=_backends, default=["minimal"], metavar="{minimal,"
+                   "physics,both}", help="minimal (default: the main job, minutes), physics "
+                   "(MuJoCo, hours on 2 cores) or both")
     p.add_argument("--seeds", type=_seeds, default=list(range(5)),
                    help=f"e.g. 0-4 (default) or 0,2,5; 0 to 2^63-1, at most {MAX_SEEDS}")
-    p.add_argument("--presets", type=_presets, default=list(DEFAULT_PRESETS),
-                   help=f"comma-separated, presets both robots have (default "
+    p.add_argument("--presets", type=_names(BOTH_PRESETS, "presets both robots have"),
+                   default=list(DEFAULT_PRESETS),
+                   help=f"comma-separated, of {', '.join(BOTH_PRESETS)} (default "
                         f"{','.join(DEFAULT_PRESETS)}: the literal reading and the variant "
                         "the paper's claims are reported with)")
-    p.add_argument("--experiments", type=_experiments, default=list(EXPERIMENTS),
+    p.add_argument("--experiments", type=_names(EXPERIMENTS, "experiments"),
+                   default=list(EXPERIMENTS),
                    help=f"comma-separated (default {','.join(EXPERIMENTS)})")
+    p.add_argument("--scale", choices=tuple(SCALES), default="paper",
+                   help="; ".join(f"{s.name}: {s.reason}" for s in SCALES.values()))
     p.add_argument("--trials", type=trials_int, default=None,
-                   help=f"trials per generation, 1 to {MAX_TRIALS} (default: the paper's, "
-                        "1000 arm, 10000 legged)")
-    p.add_argument("--jobs", type=bounded_int(1, MAX_JOBS), default=os.cpu_count() or 1,
-                   help=f"runs in parallel, 1 to {MAX_JOBS} (default: the CPUs)")
+                   help=f"trials per generation, 1 to {MAX_TRIALS} (default: the scale's)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=bounded_int(1, MAX_WORKERS), default=None,
+                       help=f"processes of the local Dask cluster, 1 to {MAX_WORKERS} "
+                            "(default: the CPUs)")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run on an existing Dask cluster (e.g. tcp://host:8786, started "
+                            "with `dask scheduler` and `dask worker ADDRESS --nthreads 1`); its "
+                            "workers must have qdsega installed and see --out at the same path")
     return p
+
+
+def record_plan(out: Path, runs: list[SweepRun]) -> None:
+    """Add the runs to ``sweep.json`` (the report's list of runs, with their commands);
+    runs of an earlier sweep into the same OUT are kept."""
+    path = out / SWEEP
+    known = {r["path"]: r for r in read_json(path)["runs"]} if path.exists() else {}
+    for run in runs:
+        known[run.path] = {"path": run.path, **dataclasses.asdict(run),
+                           "options": list(run.options), "command": run.command(out)}
+    write_json(path, {"runs": list(known.values())})
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    prog = parser().prog
     if args.out.exists() and not args.out.is_dir():
-        fail(f"--out {args.out} is not a directory", prog=parser().prog)
+        fail(f"--out {args.out} is not a directory", prog=prog)
     try:
         check_writable(args.out)
+        if (args.out / SWEEP).exists():
+            read_json(args.out / SWEEP)["runs"]  # noqa: B018 - readable, or refused here
     except RunDirError as err:
-        fail(str(err), prog=parser().prog)
-    args.out.mkdir(parents=True, exist_ok=True)
-    trials = [] if args.trials is None else ["--trials", str(args.trials)]
-    jobs = []
-    if "legged" in args.experiments:  # the long runs first, so the pool stays busy
-        jobs += [("legged", legged_run_dir(args.out, preset, seed),
-                  ["--seed", str(seed), "--preset", preset, *trials])
-                 for preset in args.presets for seed in args.seeds]
-    if "arm" in args.experiments:
-        jobs += [("arm", arm_run_dir(args.out, preset, case, seed),
-                  ["--case", case, "--seed", str(seed), "--preset", preset, "--backend",
-                   "minimal", *trials])
-                 for preset in args.presets for case in ARM_CASES for seed in args.seeds]
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(_run, job) for job in jobs]
-        for f in tqdm(as_completed(futures), total=len(futures), desc="runs",
-                      disable=not sys.stderr.isatty()):
-            f.result()
-    if "arm" in args.experiments:
-        summarise_arm(args.out, args.presets, args.seeds, before=30)
-        print((args.out / "arm_summary.md").read_text())
-    if "legged" in args.experiments:
-        summarise_legged(args.out, args.presets, args.seeds, before=100, total=200)
-        print((args.out / "legged_summary.md").read_text())
-    print(f"figures and tables in {args.out}")
+        fail(str(err), prog=prog)
+    except Exception as err:  # noqa: BLE001
+        fail(f"{args.out / SWEEP} is damaged ({type(err).__name__}); move it away to start "
+             "a new sweep here", prog=prog)
+    runs = plan(experiments=args.experiments, backends=args.backend, presets=args.presets,
+                seeds=args.seeds, scale=SCALES[args.scale], trials=args.trials)
+    try:
+        client = open_client(scheduler=args.scheduler,
+                             workers=args.workers or os.cpu_count() or 1)
+    except OSError as err:  # e.g. no scheduler at that address
+        fail(f"--scheduler {args.scheduler}: {err}", prog=prog)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        record_plan(args.out, runs)
+        kept = sum((args.out / r.path / SUMMARY).exists() for r in runs)
+        link = dashboard(client)
+        print(f"sweep: {len(runs)} runs ({kept} finished before, kept) on "
+              f"{len(client.scheduler_info()['workers'])} Dask workers"
+              + (f"; dashboard {link}" if link else ""), file=sys.stderr, flush=True)
+        failures = progress(client, args.out, submit(client, args.out, runs))
+    finally:  # also on Ctrl-C: the local workers end with the sweep
+        cluster = client.cluster
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    from experiments import report
+
+    path = report.write_report(args.out)
+    print(report.claims_markdown(args.out))
+    print(f"report: {path}; runs and figures in {args.out}")
+    if failures:
+        print(f"{prog}: {len(failures)} run(s) failed (the others are kept): "
+              f"{failures[0]}", file=sys.stderr)
+        return 1
     return 0
 
 

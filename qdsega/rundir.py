@@ -62,7 +62,7 @@ def check_out_dir(out: Path, record: dict[str, Any], resume: bool, *,
         raise RunDirError(f"--out {out}: {err.strerror or why(err)}") from None
     if exists and entries is None:
         raise RunDirError(f"--out {out} exists and is not a directory")
-    if entries and not locked and _in_use(out):
+    if entries and not locked and in_use(out):
         raise RunDirError(_in_use_message(out))
     if entries and not entries <= _NOT_A_RUN_YET:
         if SUMMARY in entries:
@@ -99,7 +99,7 @@ def check_writable(out: Path) -> None:
         raise RunDirError(f"--out {out}: cannot write in {where} ({err.strerror})") from None
 
 
-def _in_use(out: Path) -> bool:
+def in_use(out: Path) -> bool:
     """Whether another process holds ``out``'s lock (tested without keeping it)."""
     try:
         fd = os.open(out / LOCK, os.O_RDONLY)

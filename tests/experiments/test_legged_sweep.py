@@ -87,13 +87,6 @@ def test_overrides_make_a_named_preset_and_bad_ones_are_refused(tmp_path, capsys
     assert "--override and --tag go together" in capsys.readouterr().err
 
 
-def test_intervals():
-    lo, hi = legged_sweep.wilson_interval(8, 10)
-    assert 0.49 < lo < 0.5 and 0.94 < hi < 0.95  # the textbook 0.490-0.943
-    lo, hi = legged_sweep.bootstrap_interval(np.arange(10.0))
-    assert lo < 4.5 < hi and hi - lo < 5
-
-
 def test_the_two_baselines_freeze_the_population_or_play_at_random(tmp_path):
     """ga.evolve=false keeps the first population (the same action set every generation);
     qdsega.temperature=inf makes every choice of the trials uniform (random play; Q (1) is

@@ -217,7 +217,7 @@ def test_the_bounds_are_in_help():
 
 
 @pytest.mark.parametrize("args", [["--seeds", f"0-{10**12}"], ["--seeds", "5-2"],
-                                  ["--trials", str(2**64)], ["--jobs", "0"]])
+                                  ["--trials", str(2**64)], ["--workers", "0"]])
 def test_sweep_counts_beyond_their_bound_are_refused(tmp_path, capsys, args):
     from experiments import reproduce
 
