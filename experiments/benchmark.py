@@ -281,13 +281,60 @@ def bench_compare_models(robot: str) -> dict:
             "cold_wall_s": round(wall, 1), "target_wall_s": 600}
 
 
+#: the sweep benchmark's runs: the arm on the minimal backend at paper scale, both cases,
+#: seeds 0-3, both presets (16 runs of 3-10 s: long enough that the cluster's start is
+#: not all there is, short enough to time both worker counts in minutes)
+SWEEP_RUNS = ["--experiments", "arm", "--backend", "minimal", "--seeds", "0-3",
+              "--presets", "paper,selective"]
+NOOP_TASKS = 200  # tasks of the per-task overhead measurement
+
+
+def _noop() -> None:
+    return None
+
+
+def bench_sweep(workers: tuple[int, ...] = (1, 2)) -> dict:
+    """``experiments.reproduce`` over ``SWEEP_RUNS`` in a fresh process with each number of
+    workers (wall time, cluster start and numba's loading included: what a user waits
+    for), the speed-up of the largest against one; and Dask's own cost a task: a
+    ``LocalCluster``'s start, and ``NOOP_TASKS`` empty tasks submitted at once, per task."""
+    from dask.distributed import Client, LocalCluster
+
+    out: dict = {"benchmark": "sweep (Dask), arm minimal paper scale, seeds 0-3, paper and "
+                              "selective: 16 runs", "runs": 16}
+    for n in workers:
+        work = Path(tempfile.mkdtemp(prefix="qdsega-bench-"))
+        try:
+            start = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "experiments.reproduce", *SWEEP_RUNS,
+                            "--workers", str(n), "--out", str(work / "sweep")], check=True,
+                           stdout=subprocess.DEVNULL)
+            out[f"workers_{n}_wall_s"] = round(time.perf_counter() - start, 1)
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+    out["speedup"] = round(out[f"workers_{workers[0]}_wall_s"]
+                           / out[f"workers_{workers[-1]}_wall_s"], 2)
+    start = time.perf_counter()
+    with LocalCluster(n_workers=workers[-1], threads_per_worker=1, processes=True,
+                      dashboard_address=":0") as cluster, Client(cluster) as client:
+        out["cluster_start_s"] = round(time.perf_counter() - start, 2)
+        client.gather([client.submit(_noop, pure=False) for _ in range(10)])  # warm
+        start = time.perf_counter()
+        client.gather([client.submit(_noop, pure=False) for _ in range(NOOP_TASKS)])
+        out["overhead_ms_per_task"] = round(1000 * (time.perf_counter() - start)
+                                            / NOOP_TASKS, 2)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = OneLineParser(prog="python -m experiments.benchmark", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("runs/benchmark"))
     p.add_argument("--which", default="arm,legged,physics-rates,legged-physics-rates",
                    help="comma-separated: arm, legged, physics-rates, legged-physics-rates, "
                         "arm-physics, legged-physics (a paper-scale physics experiment: about "
-                        "10 and 30 minutes), compare-arm, compare-legged (compare_models)")
+                        "10 and 30 minutes), compare-arm, compare-legged (compare_models), "
+                        "sweep (experiments.reproduce on 1 and 2 Dask workers, and Dask's "
+                        "cost a task)")
     p.add_argument("--case", choices=("goal", "orbit"), default="goal")
     p.add_argument("--preset", choices=sorted(set(arm.PRESETS) | set(legged.PRESETS)),
                    default="paper", help="the experiments' preset (centred: legged only; "
@@ -296,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     which = [w for w in args.which.split(",") if w]
     known = ("arm", "legged", "physics-rates", "legged-physics-rates", "arm-physics",
-             "legged-physics", "compare-arm", "compare-legged")
+             "legged-physics", "compare-arm", "compare-legged", "sweep")
     if not which or any(w not in known for w in which):
         p.error(f"--which takes {', '.join(known)}, got {args.which!r}")
     if args.preset not in arm.PRESETS and any(w.startswith("arm") for w in which):
@@ -315,6 +362,8 @@ def main(argv: list[str] | None = None) -> int:
         result["arm_physics"] = bench_arm_physics(args.case, args.preset, args.seed)
     if "legged-physics" in which:
         result["legged_physics"] = bench_legged_physics(args.preset, args.seed)
+    if "sweep" in which:
+        result["sweep"] = bench_sweep()
     for robot in ("arm", "legged"):
         if f"compare-{robot}" in which:
             result[f"compare_{robot}"] = bench_compare_models(robot)

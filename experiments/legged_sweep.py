@@ -144,9 +144,11 @@ def _window_ratio(rows: list[dict], first: int, last: int) -> float:
                           for r in sel]))
 
 
-def summarise_run(path: Path, preset: str, seed: int, *, policy: bool = True) -> dict[str, Any]:
-    """The row of one run: the issue's windows, generation 101 and 200, drift, diagnosis;
-    with ``policy``, what the minimal model's optimal policy makes of its last action set."""
+def summarise_run(path: Path, preset: str, seed: int, *, policy: bool = True,
+                  window: int = WINDOW) -> dict[str, Any]:
+    """The row of one run: the issue's windows (``window`` generations), generation 101
+    and 200, drift, diagnosis; with ``policy``, what the minimal model's optimal policy
+    makes of its last action set."""
     rows = read_csv(path / "metrics.csv")
     by_gen = {int(r["generation"]): r for r in rows}
     last = max(by_gen)
@@ -155,12 +157,12 @@ def summarise_run(path: Path, preset: str, seed: int, *, policy: bool = True) ->
     forward = float(end["distance_per_step"])
     # drift of a trial that did not move forward is undefined: NaN, and the bar is not met
     drift = abs(float(end["lateral_per_step"])) / forward if forward > 0 else float("nan")
-    w = min(WINDOW, before)
+    w = min(window, before)
     ratio_before = _window_ratio(rows, before - w + 1, before)
     out: dict[str, Any] = {"preset": preset, "seed": seed,
                            f"ratio_{before - w + 1}_{before}": ratio_before}
     if last > before:  # the broken body's columns
-        w = min(WINDOW, last - before)
+        w = min(window, last - before)
         ratio_after = _window_ratio(rows, last - w + 1, last)
         out.update({f"ratio_{before + 1}": _window_ratio(rows, before + 1, before + 1),
                     f"ratio_{last - w + 1}_{last}": ratio_after})

@@ -84,7 +84,8 @@ def arm_row(goal: Path, orbit: Path, reading: ClaimReading = READING) -> dict[st
     g = _gains(goal)
     o = _gains(orbit) if (orbit / SUMMARY).exists() else {}
     learned = g[before] > 0
-    again = again_at(g, before, reading.in_a_row)
+    dropped = learned and g.get(before + 1, math.inf) < 0
+    again = again_at(g, before, reading.in_a_row) if dropped else None
     row = {"gain_before": g[before], "goal_gain_after": g.get(before + 1, math.nan),
            "orbit_gain_after": o.get(before + 1, math.nan),
            "goal_gain_end": g[max(g)], "orbit_gain_end": o[max(o)] if o else math.nan,
@@ -92,10 +93,16 @@ def arm_row(goal: Path, orbit: Path, reading: ClaimReading = READING) -> dict[st
            "learned": learned,
            "orbit_stays_positive": (o[before + 1] > 0) if learned and o else None,
            "goal_turns_negative": (g[before + 1] < 0) if learned else None,
+           # positive *again*: decided where it was learned and turned negative
            "goal_positive_again": (again is not None
                                    and again <= before + reading.few_generations)
-           if learned else None}
+           if dropped else None}
     return row
+
+
+def _decided(value: float, holds: bool) -> bool | None:
+    """A claim on a ratio: not decided where the ratio is NaN."""
+    return bool(holds) if math.isfinite(value) else None
 
 
 def legged_row(path: Path, reading: ClaimReading = READING) -> dict[str, Any]:
@@ -104,7 +111,7 @@ def legged_row(path: Path, reading: ClaimReading = READING) -> dict[str, Any]:
     config = read_json(path / CONFIG)
     before = int(config["experiment_config"]["generations_before"])
     raw = legged_sweep.summarise_run(path, config["preset"]["name"], int(config["seed"]),
-                                     policy=False)
+                                     policy=False, window=reading.window)
     rows = read_csv(path / METRICS)
     last = int(rows[-1]["generation"])
     w_before, w_after = min(reading.window, before), min(reading.window, last - before)
@@ -117,10 +124,11 @@ def legged_row(path: Path, reading: ClaimReading = READING) -> dict[str, Any]:
     return {"ratio_before": ratio_before, "ratio_first_after": ratio_first,
             "ratio_after": ratio_after, "drift": drift, "greedy_tumbled": tumbled,
             "drives_leg2": leg2, "drives_leg8": leg8, "drives_others_mean": others,
-            "near_optimal_intact": ratio_before >= reading.near_optimal,
-            "moves_broken": ratio_first > 0,
-            "near_optimal_broken": ratio_after >= reading.near_optimal,
-            "straight": bool(drift <= reading.straight),  # NaN (no progress): not straight
+            "near_optimal_intact": _decided(ratio_before, ratio_before >= reading.near_optimal),
+            "moves_broken": _decided(ratio_first, ratio_first > 0),
+            "near_optimal_broken": _decided(ratio_after, ratio_after >= reading.near_optimal),
+            # no forward progress makes the drift NaN: that walk is not straight
+            "straight": bool(drift <= reading.straight),
             "no_tumble": tumbled == 0 if math.isfinite(tumbled) else None,
             "legs_2_8_leave": bool(leg2 < others and leg8 < others)}
 
@@ -142,7 +150,8 @@ def claims(reading: ClaimReading = READING) -> list[Claim]:
         Claim("arm", "goal change: the gain of generation 31 turns negative (of learned)",
               "goal_turns_negative"),
         Claim("arm", f"goal change: positive again ({r.in_a_row} in a row) within "
-                     f"{r.few_generations} generations (of learned)", "goal_positive_again"),
+                     f"{r.few_generations} generations (of learned that turned negative)",
+              "goal_positive_again"),
         Claim("legged", f"generation 100: almost optimal (ratio >= {r.near_optimal}, mean of "
                         f"the last {r.window} intact generations)", "near_optimal_intact"),
         Claim("legged", "generation 101: moves with the broken body (ratio > 0)",
@@ -162,7 +171,7 @@ def claims(reading: ClaimReading = READING) -> list[Claim]:
 MEANS: list[tuple[str, str, str, Callable[[dict], bool]]] = [
     ("arm", "gain at generation 30", "gain_before", lambda r: True),
     ("arm", "generation positive again after the goal change (where it is)", "again_at",
-     lambda r: r["again_at"] != ""),
+     lambda r: r["again_at"] != ""),  # only set where it turned negative
     ("legged", "ratio, last intact generations", "ratio_before", lambda r: True),
     ("legged", "ratio, last generations with the broken body", "ratio_after", lambda r: True),
     ("legged", "drift at the end", "drift", lambda r: math.isfinite(r["drift"])),
@@ -171,10 +180,32 @@ MEANS: list[tuple[str, str, str, Callable[[dict], bool]]] = [
 
 # -- the sweep's runs ----------------------------------------------------------------------
 
+PLAN_KEYS = {"path": str, "experiment": str, "backend": str, "preset": str, "seed": int,
+             "case": str, "command": str}
+
+
+def read_plan(out: Path) -> list[dict]:
+    """The runs of ``OUT/sweep.json``; ValueError (one line) if it is not a sweep's."""
+    path = out / SWEEP
+    try:
+        runs = read_json(path)["runs"]
+        if not isinstance(runs, list) or not all(
+                isinstance(r, dict) and all(isinstance(r.get(k), t) for k, t in
+                                            PLAN_KEYS.items()) for r in runs):
+            raise ValueError("not a list of runs with " + ", ".join(PLAN_KEYS))
+    except FileNotFoundError:
+        raise ValueError(f"{path} is missing: --out must be the directory of a sweep "
+                         "(python -m experiments.reproduce)") from None
+    except Exception as err:  # noqa: BLE001 - whatever is wrong, the file is unusable
+        raise ValueError(f"{path} is damaged ({type(err).__name__}: {err}); move it away "
+                         "to start a new sweep there") from None
+    return runs
+
+
 def load(out: Path) -> tuple[list[dict], dict[tuple, list[dict]], list[str]]:
     """The sweep's runs (``sweep.json``), the rows of the finished ones per (robot,
     backend, preset) with their seed, and the paths of the unfinished."""
-    runs = read_json(out / SWEEP)["runs"]
+    runs = read_plan(out)
     groups: dict[tuple, list[dict]] = {}
     unfinished = []
     for run in runs:
@@ -183,6 +214,8 @@ def load(out: Path) -> tuple[list[dict], dict[tuple, list[dict]], list[str]]:
             unfinished.append(run["path"])
             continue
         if run["experiment"] == "arm" and run["case"] == "orbit":
+            if not (out / run["path"].replace("/orbit/", "/goal/") / SUMMARY).exists():
+                unfinished.append(f"{run['path']} (its goal run is unfinished)")
             continue  # with its goal run
         if run["experiment"] == "arm":
             orbit = out / run["path"].replace("/goal/", "/orbit/")
@@ -344,13 +377,14 @@ LEGGED_KEYS = ["seed", "ratio_before", "ratio_first_after", "ratio_after", "drif
 
 def write_report(out: Path, reading: ClaimReading = READING) -> Path:
     """Write ``OUT/report.md`` and its figures from the runs' files; returns its path."""
-    runs, groups, unfinished = load(out)
-    finished = [r for r in runs if r["path"] not in unfinished]
+    runs, groups, left_out = load(out)
+    finished = [r for r in runs if (out / r["path"] / SUMMARY).exists()]
     lines = ["# QDSEGA reproduction: report", "",
              f"{len(finished)} of {len(runs)} runs finished"
-             + (f"; unfinished (left out): {', '.join(unfinished)}" if unfinished else "")
+             + (f"; left out of the claims: {', '.join(left_out)}" if left_out else "")
              + ". Written from the runs' files by `python -m experiments.report --out "
-               f"{out}`.", "",
+               "OUT`, OUT the directory of this report (the commands below make each run "
+               "by hand).", "",
              "## The paper's claims", "",
              "Seeds in which each claim holds, of the finished seeds where it is decided, "
              "with a 95 % Wilson interval; means with a 95 % bootstrap interval. How the "
@@ -399,12 +433,13 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    if not (args.out / SWEEP).exists():
-        fail(f"{args.out / SWEEP} is missing: --out must be the directory of a sweep "
-             "(python -m experiments.reproduce)", prog=parser().prog)
+    try:
+        read_plan(args.out)
+    except ValueError as err:
+        fail(str(err), prog=parser().prog)
     try:
         path = write_report(args.out)
-    except (OSError, ValueError, KeyError) as err:
+    except Exception as err:  # noqa: BLE001 - a damaged run: say which error, in one line
         fail(f"cannot write the report of {args.out}: {type(err).__name__}: {err}",
              prog=parser().prog)
     print(claims_markdown(args.out))

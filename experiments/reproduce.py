@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import hashlib
 import importlib.util
 import io
 import logging
@@ -41,6 +42,7 @@ from tqdm import tqdm
 
 from experiments import arm_environment_change as arm
 from experiments import legged_leg_failure as legged
+from qdsega.adopt import kept_state
 from qdsega.cli import (
     MAX_SEED,
     MAX_TRIALS,
@@ -119,10 +121,23 @@ class SweepRun:
         return [*case, "--backend", self.backend, "--preset", self.preset, "--seed",
                 str(self.seed), *self.options]
 
-    def command(self, out: Path) -> str:
+    def command(self) -> str:
+        """The command that makes this run by hand, OUT standing for the sweep's --out."""
         module = arm if self.experiment == "arm" else legged
         return " ".join(["python", "-m", module.__name__, *self.argv(), "--out",
-                         str(out / self.path)])
+                         f"OUT/{self.path}"])
+
+    def differs_from(self, path: Path) -> str:
+        """What of the run in ``path`` (its ``config.json``) is not this run's options
+        ("" if nothing): a sweep must not keep or resume a run of other settings."""
+        module = arm if self.experiment == "arm" else legged
+        args = vars(module.parser().parse_args([*self.argv(), "--out", str(path)]))
+        theirs = read_json(path / CONFIG)["experiment_config"]
+        for key in ("case", "seed", "backend", "preset", "generations_before",
+                    "generations_after", "trials"):
+            if key in args and key in theirs and theirs[key] != args[key]:
+                return f"{key} {theirs[key]} (this sweep: {args[key]})"
+        return ""
 
     def generations(self) -> int:
         """Its generations (from the options, else the experiment's defaults)."""
@@ -164,6 +179,14 @@ def _generations_done(path: Path) -> int:
         return 0
 
 
+def _finished(path: Path, stop_after: int | None) -> bool:
+    """Whether the task of ``path`` has nothing left to do: the run is finished, or (a
+    first part) its state at the change is kept (written after its metrics row)."""
+    return (path / SUMMARY).exists() or (
+        stop_after is not None and (path / kept_state(stop_after)).exists()
+        and _generations_done(path) >= stop_after)
+
+
 def run_part(out: str, run: SweepRun, *, stop_after: int | None = None,
              start_from: SweepRun | None = None, after: Any = None) -> dict[str, Any]:
     """One task, in a worker: ``run`` in ``OUT/run.path`` until ``stop_after`` generations
@@ -172,11 +195,12 @@ def run_part(out: str, run: SweepRun, *, stop_after: int | None = None,
     Raises RuntimeError with the run's one-line error when it fails."""
     del after  # only orders the tasks
     path = Path(out) / run.path
-    if (path / SUMMARY).exists() or (stop_after is not None
-                                     and _generations_done(path) >= stop_after):
+    if _finished(path, stop_after):
         return {"path": run.path, "ran": False}
     while in_use(path):  # e.g. a worker of a sweep killed a moment ago: wait until it ends
         time.sleep(LOCK_POLL_S)
+    if _finished(path, stop_after):  # ... which may have finished it
+        return {"path": run.path, "ran": False}
     argv = [*run.argv(), "--out", str(path), "--quiet"]
     if (path / CONFIG).exists():
         argv.append("--resume")
@@ -205,18 +229,18 @@ def open_client(*, scheduler: str | None, workers: int):
 
     if scheduler:
         return Client(scheduler, timeout="10s")
-    has_dashboard = importlib.util.find_spec("bokeh") is not None
     cluster = LocalCluster(
         n_workers=workers, threads_per_worker=1, processes=True,
         # no memory limit: a run bounds its own memory, and a worker Dask kills at its
         # limit would lose the generation in progress
         memory_limit=0, silence_logs=logging.ERROR,
-        dashboard_address=":0" if has_dashboard else None)
+        dashboard_address=":0")  # a free port: no clash with another sweep
     return Client(cluster)
 
 
 def dashboard(client) -> str:
-    if client.cluster is not None and importlib.util.find_spec("bokeh") is None:
+    """The dashboard's address, or "" (its pages need bokeh)."""
+    if importlib.util.find_spec("bokeh") is None:
         return ""
     try:
         return client.dashboard_link or ""
@@ -225,26 +249,29 @@ def dashboard(client) -> str:
 
 
 def submit(client, out: Path, runs: list[SweepRun]) -> dict[Any, SweepRun]:
-    """The sweep's tasks, each keyed by its run's path; returns future -> run of the tasks
-    that end a run (an arm goal run's first part only orders the others)."""
+    """The sweep's tasks; returns future -> run of the tasks that end a run (an arm goal
+    run's first part only orders the others). Each task is named by its run's path and
+    the sweep's OUT (two sweeps on one cluster share no task); ``runs`` come longest first
+    and are prioritised so, a first part just above its own run."""
+    tag = hashlib.sha256(str(out.resolve()).encode()).hexdigest()[:8]
     by_path = {r.path: r for r in runs}
     ends: dict[Any, SweepRun] = {}
     firsts: dict[str, Any] = {}
-    for priority, run in zip(range(len(runs), 0, -1), runs, strict=True):
+    for rank, run in zip(range(len(runs), 0, -1), runs, strict=True):
         if run.experiment == "arm":
             goal = dataclasses.replace(run, case="goal")
             b = goal.generations_before()
             if goal.path not in firsts:
-                firsts[goal.path] = client.submit(run_part, str(out), goal, stop_after=b,
-                                                  key=f"{goal.path}@{b}", pure=False,
-                                                  priority=priority + len(runs))
+                firsts[goal.path] = client.submit(
+                    run_part, str(out), goal, stop_after=b, key=f"{goal.path}@{b}@{tag}",
+                    pure=False, priority=2 * rank + 1)
             start_from = by_path.get(goal.path) if run.case == "orbit" else None
             future = client.submit(run_part, str(out), run, start_from=start_from,
-                                   after=firsts[goal.path], key=run.path, pure=False,
-                                   priority=priority)
+                                   after=firsts[goal.path], key=f"{run.path}@{tag}",
+                                   pure=False, priority=2 * rank)
         else:
-            future = client.submit(run_part, str(out), run, key=run.path, pure=False,
-                                   priority=priority)
+            future = client.submit(run_part, str(out), run, key=f"{run.path}@{tag}",
+                                   pure=False, priority=2 * rank)
         ends[future] = run
     return ends
 
@@ -272,14 +299,16 @@ def progress(client, out: Path, ends: dict[Any, SweepRun]) -> list[str]:
                                      return_when="FIRST_COMPLETED")
         except TimeoutError:
             finished = set()
+        except Exception:  # noqa: BLE001 - e.g. cancelled tasks (the scheduler lost them)
+            finished = {f for f in pending if f.done()}
+            if not finished:
+                raise
+            pending -= finished
         for future in finished:
             done += 1
-            if future.status == "error":
-                err = future.exception()
-                message = str(err) if isinstance(err, RuntimeError) else \
-                    f"{ends[future].path}: {type(err).__name__}: {err}"
-                failures.append(message)
-                tqdm.write(f"failed: {message}", file=sys.stderr)
+            if future.status != "finished":
+                failures.append(_failure(ends[future], future))
+                tqdm.write(f"failed: {failures[-1]}", file=sys.stderr)
         running = _running(out, {ends[f].path for f in pending})
         now = time.monotonic()
         if tty:
@@ -295,6 +324,18 @@ def progress(client, out: Path, ends: dict[Any, SweepRun]) -> list[str]:
                   file=sys.stderr, flush=True)
     bar.close()
     return failures
+
+
+def _failure(run: SweepRun, future: Any) -> str:
+    """One line: which run failed and why (a run whose goal run failed says so)."""
+    if future.status == "cancelled":
+        return f"{run.path}: cancelled (the cluster lost it); rerun the sweep to resume"
+    err = future.exception()
+    text = str(err) if isinstance(err, RuntimeError) else f"{type(err).__name__}: {err}"
+    if text.startswith(f"{run.path}:"):
+        return text
+    return f"{run.path}: the run it starts from failed: {text}" if run.case == "orbit" \
+        or isinstance(err, RuntimeError) else f"{run.path}: {text}"
 
 
 def _seeds(text: str) -> list[int]:
@@ -364,56 +405,70 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def record_plan(out: Path, runs: list[SweepRun]) -> None:
+def record_plan(out: Path, runs: list[SweepRun], known: list[dict]) -> None:
     """Add the runs to ``sweep.json`` (the report's list of runs, with their commands);
-    runs of an earlier sweep into the same OUT are kept."""
-    path = out / SWEEP
-    known = {r["path"]: r for r in read_json(path)["runs"]} if path.exists() else {}
+    ``known``: the runs of earlier sweeps into the same OUT, which are kept."""
+    by_path = {r["path"]: r for r in known}
     for run in runs:
-        known[run.path] = {"path": run.path, **dataclasses.asdict(run),
-                           "options": list(run.options), "command": run.command(out)}
-    write_json(path, {"runs": list(known.values())})
+        by_path[run.path] = {"path": run.path, **dataclasses.asdict(run),
+                             "options": list(run.options), "command": run.command()}
+    write_json(out / SWEEP, {"runs": list(by_path.values())})
 
 
 def main(argv: list[str] | None = None) -> int:
+    from experiments import report
+
     args = parser().parse_args(argv)
     prog = parser().prog
     if args.out.exists() and not args.out.is_dir():
         fail(f"--out {args.out} is not a directory", prog=prog)
     try:
         check_writable(args.out)
-        if (args.out / SWEEP).exists():
-            read_json(args.out / SWEEP)["runs"]  # noqa: B018 - readable, or refused here
-    except RunDirError as err:
+        known = report.read_plan(args.out) if (args.out / SWEEP).exists() else []
+    except (RunDirError, ValueError) as err:
         fail(str(err), prog=prog)
-    except Exception as err:  # noqa: BLE001
-        fail(f"{args.out / SWEEP} is damaged ({type(err).__name__}); move it away to start "
-             "a new sweep here", prog=prog)
     runs = plan(experiments=args.experiments, backends=args.backend, presets=args.presets,
                 seeds=args.seeds, scale=SCALES[args.scale], trials=args.trials)
+    for run in runs:  # a run of other settings is neither kept nor resumed: refused here
+        path = args.out / run.path
+        try:
+            other = run.differs_from(path) if (path / CONFIG).exists() else ""
+        except Exception:  # noqa: BLE001 - unreadable: its run refuses it in one line
+            other = ""
+        if other:
+            fail(f"{path} holds a run of other settings ({other}); choose another --out",
+                 prog=prog)
     try:
         client = open_client(scheduler=args.scheduler,
                              workers=args.workers or os.cpu_count() or 1)
-    except OSError as err:  # e.g. no scheduler at that address
+    except (OSError, ValueError, TypeError) as err:  # no scheduler there, a bad address
         fail(f"--scheduler {args.scheduler}: {err}", prog=prog)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
-        record_plan(args.out, runs)
+        record_plan(args.out, runs, known)
         kept = sum((args.out / r.path / SUMMARY).exists() for r in runs)
         link = dashboard(client)
-        print(f"sweep: {len(runs)} runs ({kept} finished before, kept) on "
-              f"{len(client.scheduler_info()['workers'])} Dask workers"
-              + (f"; dashboard {link}" if link else ""), file=sys.stderr, flush=True)
+        n_workers = len(client.scheduler_info()["workers"])
+        print(f"sweep: {len(runs)} runs ({kept} finished before, kept) on {n_workers} Dask "
+              "workers" + (f"; dashboard {link}" if link else "")
+              + ("; waiting for a worker to join" if not n_workers else ""),
+              file=sys.stderr, flush=True)
         failures = progress(client, args.out, submit(client, args.out, runs))
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted; the finished runs are kept, the same command resumes "
+              "the others", file=sys.stderr)
+        return 130
     finally:  # also on Ctrl-C: the local workers end with the sweep
         cluster = client.cluster
         client.close()
         if cluster is not None:
             cluster.close()
-    from experiments import report
-
-    path = report.write_report(args.out)
-    print(report.claims_markdown(args.out))
+    try:
+        path = report.write_report(args.out)
+        print(report.claims_markdown(args.out))
+    except Exception as err:  # noqa: BLE001 - the runs are kept; say what broke the report
+        fail(f"the runs are done but the report failed ({type(err).__name__}: {err}); "
+             f"python -m experiments.report --out {args.out} retries it", prog=prog)
     print(f"report: {path}; runs and figures in {args.out}")
     if failures:
         print(f"{prog}: {len(failures)} run(s) failed (the others are kept): "

@@ -16,6 +16,8 @@ from experiments import report, reproduce
 from qdsega import io
 
 SMOKE = ["--scale", "smoke", "--seeds", "0", "--presets", "selective"]
+#: the arm on both backends at 5 trials a generation: the physics path (and its --from)
+BOTH = [*SMOKE, "--experiments", "arm", "--backend", "both", "--trials", "5"]
 
 
 def run_files(run_dir):
@@ -36,46 +38,65 @@ def run_files(run_dir):
     return out
 
 
-@pytest.fixture(scope="module")
-def by_hand(tmp_path_factory):
-    """The smoke sweep's runs, each done by hand from generation 1 with its own command."""
-    out = tmp_path_factory.mktemp("by-hand")
-    runs = reproduce.plan(experiments=["arm", "legged"], backends=["minimal"],
-                          presets=["selective"], seeds=[0], scale=reproduce.SCALES["smoke"],
-                          trials=None)
+def _by_hand(out, argv):
+    """The runs a sweep with ``argv`` plans, each done by hand from generation 1 with the
+    command sweep.json gives it."""
+    args = reproduce.parser().parse_args([*argv, "--out", str(out)])
+    runs = reproduce.plan(experiments=args.experiments, backends=args.backend,
+                          presets=args.presets, seeds=args.seeds,
+                          scale=reproduce.SCALES[args.scale], trials=args.trials)
     for run in runs:
         module = arm_exp if run.experiment == "arm" else legged_exp
-        assert module.main([*run.argv(), "--out", str(out / run.path), "--quiet"]) == 0
+        command = run.command().split()
+        assert command[:3] == ["python", "-m", module.__name__]
+        argv = [a.replace("OUT/", f"{out}/") for a in command[3:]]
+        assert module.main([*argv, "--quiet"]) == 0
     return out, runs
 
 
-def test_the_smoke_sweep_on_a_local_cluster_equals_the_runs_by_hand(tmp_path, by_hand, capsys):
-    reference, runs = by_hand
-    out = tmp_path / "sweep"
-    assert reproduce.main(["--out", str(out), *SMOKE, "--workers", "2"]) == 0
+@pytest.fixture(scope="module")
+def by_hand(tmp_path_factory):
+    return _by_hand(tmp_path_factory.mktemp("by-hand"), SMOKE)
+
+
+def test_a_sweep_on_a_local_cluster_equals_the_runs_by_hand(tmp_path_factory, capsys):
+    reference, runs = _by_hand(tmp_path_factory.mktemp("by-hand-both"), BOTH)
+    assert {r.backend for r in runs} == {"minimal", "physics"}
+    out = tmp_path_factory.mktemp("sweep") / "sweep"
+    assert reproduce.main(["--out", str(out), *BOTH, "--workers", "2"]) == 0
     captured = capsys.readouterr()
-    assert "runs: 3/3 done" in captured.err  # progress lines in a log (not a terminal)
+    assert "runs: 4/4 done" in captured.err  # progress lines in a log (not a terminal)
     assert "| arm | normal task learned" in captured.out  # the claims table
+    assert "minimal, selective | physics, selective |" in captured.out
     planned = json.loads((out / "sweep.json").read_text())["runs"]
     assert [r["path"] for r in planned] == [r.path for r in runs]
     for run in runs:
         assert run_files(out / run.path) == run_files(reference / run.path), run.path
-    # the orbit run took its generations before the change from the goal run (--from)
-    assert (out / "arm/minimal/selective/orbit/seed0/checkpoint-gen003.npz").exists()
+    # the orbit runs took their generations before the change from the goal runs (--from)
+    for backend in ("minimal", "physics"):
+        assert (out / f"arm/{backend}/selective/orbit/seed0/checkpoint-gen003.npz").exists()
 
     text = (out / "report.md").read_text()
-    assert "3 of 3 runs finished" in text and "`python -m experiments.legged_leg_failure" in text
-    for name in ("report-arm-gain-selective.png", "report-legged-distance-selective.png"):
-        assert (out / name).stat().st_size > 10_000
-    (out / "report.md").unlink()  # rebuilt from the runs' files alone
-    assert report.main(["--out", str(out)]) == 0
-    assert (out / "report.md").read_text() == text
+    assert "4 of 4 runs finished" in text and "--out OUT/arm/physics/selective/orbit" in text
+    assert (out / "report-arm-gain-selective.png").stat().st_size > 10_000
+    moved = out.parent / "moved"  # rebuilt from the runs' files alone, wherever they are
+    out.rename(moved)
+    (moved / "report.md").unlink()
+    assert report.main(["--out", str(moved)]) == 0
+    assert (moved / "report.md").read_text() == text
 
     # a second sweep over the same runs keeps them all and runs nothing
-    stamps = {r.path: (out / r.path / "summary.json").stat().st_mtime_ns for r in runs}
-    assert reproduce.main(["--out", str(out), *SMOKE, "--workers", "1"]) == 0
-    assert "(3 finished before, kept)" in capsys.readouterr().err
-    assert stamps == {r.path: (out / r.path / "summary.json").stat().st_mtime_ns for r in runs}
+    stamps = {r.path: (moved / r.path / "summary.json").stat().st_mtime_ns for r in runs}
+    assert reproduce.main(["--out", str(moved), *BOTH, "--workers", "1"]) == 0
+    assert "(4 finished before, kept)" in capsys.readouterr().err
+    assert stamps == {r.path: (moved / r.path / "summary.json").stat().st_mtime_ns
+                      for r in runs}
+    # ... but not runs of other settings under the same names
+    with pytest.raises(SystemExit):
+        reproduce.main(["--out", str(moved), *SMOKE, "--experiments", "arm", "--backend",
+                        "both"])  # 40 trials, not 5
+    assert "holds a run of other settings (trials 5 (this sweep: 40))" in \
+        capsys.readouterr().err
 
 
 def test_a_killed_sweep_resumes_on_a_cluster_by_address_to_the_runs_by_hand(tmp_path, by_hand):
@@ -104,14 +125,22 @@ def test_a_killed_sweep_resumes_on_a_cluster_by_address_to_the_runs_by_hand(tmp_
         os.killpg(sweep.pid, signal.SIGKILL)  # the sweep and its Dask workers
         sweep.wait()
     assert any(not (out / r.path / "summary.json").exists() for r in runs)
+    before_kill = {r.path: [row["wall_s"] for row in io.read_csv(out / r.path / "metrics.csv")]
+                   for r in runs if (out / r.path / "metrics.csv").exists()}
     # resumed on a cluster of its own, by address (--scheduler: the same code path)
     from dask.distributed import LocalCluster
 
-    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=":0") as cluster:
         assert reproduce.main(["--out", str(out), *SMOKE, "--scheduler",
                                cluster.scheduler_address]) == 0
     for run in runs:
         assert run_files(out / run.path) == run_files(reference / run.path), run.path
+    # resumed, not redone: the rows before the kill are kept (the last one may be done
+    # again: the kill can fall between a generation's metrics row and its checkpoint)
+    assert any(len(walls) >= 2 for walls in before_kill.values())
+    for path, walls in before_kill.items():
+        rows = io.read_csv(out / path / "metrics.csv")
+        assert [row["wall_s"] for row in rows[:len(walls) - 1]] == walls[:-1], path
 
 
 def _fake_arm_run(path, gains, before=3):
@@ -137,6 +166,47 @@ def test_the_arm_claims_of_one_seed(tmp_path):
     assert not row["learned"] and row["goal_turns_negative"] is None
     assert row["orbit_stays_positive"] is None
     assert report.again_at({1: 1.0, 4: 1.0, 5: 1.0}, 3, 3) is None  # 6 missing
+    # learned and never negative: it does not turn negative, and "again" is not decided
+    _fake_arm_run(tmp_path / "g3", [-1, 2, 5, 4, 4, 4, 4, 4])
+    row = report.arm_row(tmp_path / "g3", tmp_path / "orbit")
+    assert row["goal_turns_negative"] is False and row["goal_positive_again"] is None
+    assert row["again_at"] == ""
+
+
+def _fake_legged_run(path, ratios, lateral, tumbled, drives, before=3):
+    """A legged run's files as the report reads them: ratios per generation (bound 0.06 m),
+    the last generation's lateral progress, greedy tumble and leg states in which each leg
+    drives (1 -> 2) ``drives[leg]`` times."""
+    path.mkdir(parents=True)
+    io.write_json(path / "config.json", {"experiment_config": {"generations_before": before},
+                                         "preset": {"name": "selective"}, "seed": 0})
+    io.write_csv(path / "metrics.csv", [
+        {"generation": g, "distance_per_step": 0.06 * r, "lateral_per_step": lateral,
+         "optimal_distance_per_step": 0.06, "greedy_tumbled": tumbled}
+        for g, r in enumerate(ratios, start=1)])
+    states = [[1] * 12]
+    for k in range(max(drives)):
+        states.append([2 if drives[leg] > k else 1 for leg in range(12)])
+        states.append([1] * 12)
+    (path / "episodes").mkdir()
+    io.write_json(path / "episodes" / f"gen{len(ratios):03d}.json",
+                  {"leg_states": states, "broken_legs": [1, 3]})
+    io.write_json(path / "summary.json", {"finished": True})
+
+
+def test_the_legged_claims_of_one_run(tmp_path):
+    drives = [0, 1, 0, 5, 5, 5, 5, 1, 5, 5, 5, 5]  # legs 2 and 8 once, the others 5 times
+    _fake_legged_run(tmp_path / "a", [0.5, 0.95, 0.95, 0.2, 0.9, 0.92], 0.003, 0, drives)
+    row = report.legged_row(tmp_path / "a", report.ClaimReading(window=2))
+    assert row["ratio_before"] == pytest.approx(0.95) and row["ratio_after"] == pytest.approx(0.91)
+    assert row["near_optimal_intact"] and row["near_optimal_broken"] and row["moves_broken"]
+    assert row["drift"] == pytest.approx(0.003 / (0.06 * 0.92))
+    assert row["straight"] and row["no_tumble"] and row["legs_2_8_leave"]
+    # drifting, tumbling, legs 2 and 8 driving like the others, not near the optimum
+    _fake_legged_run(tmp_path / "b", [0.5, 0.8, 0.8, 0.0, 0.5, 0.5], 0.01, 1, [5] * 12)
+    row = report.legged_row(tmp_path / "b", report.ClaimReading(window=2))
+    assert not (row["near_optimal_intact"] or row["near_optimal_broken"] or row["moves_broken"]
+                or row["straight"] or row["no_tumble"] or row["legs_2_8_leave"])
 
 
 @pytest.mark.parametrize("args, expected", [
@@ -154,7 +224,16 @@ def test_bad_sweeps_are_refused_in_one_line_writing_nothing(tmp_path, capsys, ar
     assert not (tmp_path / "never").exists()
 
 
-def test_a_report_needs_a_sweep(tmp_path, capsys):
-    with pytest.raises(SystemExit) as err:
-        report.main(["--out", str(tmp_path)])
-    assert err.value.code == 2 and "sweep.json is missing" in capsys.readouterr().err
+@pytest.mark.parametrize("plan, expected", [
+    (None, "sweep.json is missing"), ('{"runs": 5}', "is damaged"),
+    ('{"runs": [{}]}', "is damaged"), ("not json", "is damaged")])
+def test_a_report_needs_a_sweep(tmp_path, capsys, plan, expected):
+    if plan is not None:
+        (tmp_path / "sweep.json").write_text(plan)
+    # (a directory without sweep.json is a new sweep for reproduce: not started here)
+    for main in (report.main, reproduce.main) if plan else (report.main,):
+        with pytest.raises(SystemExit) as err:
+            main(["--out", str(tmp_path)])
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert err.value.code == 2 and len(lines) == 1 and expected in lines[0], lines
+    assert sorted(p.name for p in tmp_path.iterdir()) == ([] if plan is None else ["sweep.json"])

@@ -77,7 +77,7 @@ def test_the_package_list_matches_the_tree():
 def test_console_scripts_point_at_callables():
     scripts = PYPROJECT["project"]["scripts"]
     assert set(scripts) == {"qdsega-arm", "qdsega-legged", "qdsega-reproduce",
-                            "qdsega-benchmark"}
+                            "qdsega-benchmark", "qdsega-report"}
     for target in scripts.values():
         module, _, name = target.partition(":")
         assert callable(getattr(importlib.import_module(module), name)), target
