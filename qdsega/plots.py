@@ -173,7 +173,10 @@ def plot_leg_patterns(records: list[Path], path: Path, steps: int = 15) -> Path:
         axes[0, col].set_title(f"generation {rec['generation']}: leg states (1 fwd+down, 2 back"
                                f"+down, 3 fwd+up, 4 back+up); broken in red", fontsize=7)
         axes[-1, col].set_xlabel("step")
-    fig.tight_layout()
+    # fixed margins: tight_layout over 12 x n axes took 2-3 s of the legged run's ~6 s of
+    # figures, for the same layout
+    fig.subplots_adjust(left=0.07 / max(len(records), 1) + 0.02, right=0.99, top=0.965,
+                        bottom=0.05, hspace=0.25, wspace=0.12)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)

@@ -85,13 +85,7 @@ def test_a_sweep_on_a_local_cluster_equals_the_runs_by_hand(tmp_path_factory, ca
     assert report.main(["--out", str(moved)]) == 0
     assert (moved / "report.md").read_text() == text
 
-    # a second sweep over the same runs keeps them all and runs nothing
-    stamps = {r.path: (moved / r.path / "summary.json").stat().st_mtime_ns for r in runs}
-    assert reproduce.main(["--out", str(moved), *BOTH, "--workers", "1"]) == 0
-    assert "(4 finished before, kept)" in capsys.readouterr().err
-    assert stamps == {r.path: (moved / r.path / "summary.json").stat().st_mtime_ns
-                      for r in runs}
-    # ... but not runs of other settings under the same names
+    # runs of other settings under the same names are refused before anything starts
     with pytest.raises(SystemExit):
         reproduce.main(["--out", str(moved), *SMOKE, "--experiments", "arm", "--backend",
                         "both"])  # 40 trials, not 5
@@ -99,7 +93,8 @@ def test_a_sweep_on_a_local_cluster_equals_the_runs_by_hand(tmp_path_factory, ca
         capsys.readouterr().err
 
 
-def test_a_killed_sweep_resumes_on_a_cluster_by_address_to_the_runs_by_hand(tmp_path, by_hand):
+def test_a_killed_sweep_resumes_on_a_cluster_by_address_to_the_runs_by_hand(tmp_path, by_hand,
+                                                                           capsys):
     reference, runs = by_hand
     out = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "experiments.reproduce", "--out", str(out), *SMOKE,
@@ -133,6 +128,14 @@ def test_a_killed_sweep_resumes_on_a_cluster_by_address_to_the_runs_by_hand(tmp_
     with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=":0") as cluster:
         assert reproduce.main(["--out", str(out), *SMOKE, "--scheduler",
                                cluster.scheduler_address]) == 0
+        # a second sweep over the same runs keeps them all and runs nothing
+        stamps = {r.path: (out / r.path / "summary.json").stat().st_mtime_ns for r in runs}
+        capsys.readouterr()
+        assert reproduce.main(["--out", str(out), *SMOKE, "--scheduler",
+                               cluster.scheduler_address]) == 0
+        assert "(3 finished before, kept)" in capsys.readouterr().err
+        assert stamps == {r.path: (out / r.path / "summary.json").stat().st_mtime_ns
+                          for r in runs}
     for run in runs:
         assert run_files(out / run.path) == run_files(reference / run.path), run.path
     # resumed, not redone: the rows before the kill are kept (the last one may be done
