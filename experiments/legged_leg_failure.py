@@ -194,16 +194,22 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def config_from_args(args: argparse.Namespace) -> LeggedExperimentConfig:
+    """The run's configuration; raises ValueError on a bad override."""
+    return LeggedExperimentConfig(
+        seed=args.seed, backend=args.backend, generations_before=args.generations_before,
+        generations_after=args.generations_after, trials=args.trials,
+        broken_legs=args.broken_legs,
+        preset=apply_overrides(PRESETS, args.preset, args.override),
+        minimal_model=args.minimal_model, video=args.video)
+
+
 def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int:
     args = parser().parse_args(argv)
     prog = parser().prog
     legs = args.broken_legs
     try:
-        cfg = LeggedExperimentConfig(
-            seed=args.seed, backend=args.backend, generations_before=args.generations_before,
-            generations_after=args.generations_after, trials=args.trials, broken_legs=legs,
-            preset=apply_overrides(PRESETS, args.preset, args.override),
-            minimal_model=args.minimal_model, video=args.video)
+        cfg = config_from_args(args)
         run = build_run(cfg, args.out)
         run.check(resume=args.resume)
     except ValueError as err:  # RunDirError included

@@ -29,6 +29,7 @@ import dataclasses
 import hashlib
 import importlib.util
 import io
+import json
 import logging
 import os
 import shutil
@@ -54,7 +55,15 @@ from qdsega.cli import (
     trials_int,
 )
 from qdsega.io import read_csv, read_json, write_json
-from qdsega.rundir import CONFIG, METRICS, SUMMARY, RunDirError, check_writable, in_use
+from qdsega.rundir import (
+    CONFIG,
+    METRICS,
+    SUMMARY,
+    RunDirError,
+    check_writable,
+    config_digest,
+    in_use,
+)
 from qdsega.tasks.arm.config import PRESETS as ARM_PRESETS
 from qdsega.tasks.legged.config import PRESETS as LEGGED_PRESETS
 
@@ -128,16 +137,25 @@ class SweepRun:
                          f"OUT/{self.path}"])
 
     def differs_from(self, path: Path) -> str:
-        """What of the run in ``path`` (its ``config.json``) is not this run's options
-        ("" if nothing): a sweep must not keep or resume a run of other settings."""
+        """What of the run in ``path`` (its ``config.json``) is not this run's configuration
+        ("" if nothing): another option, or a configuration this code would not make (e.g.
+        a run of an older version of a physics model's settings). A sweep must neither
+        keep nor resume such a run."""
         module = arm if self.experiment == "arm" else legged
-        args = vars(module.parser().parse_args([*self.argv(), "--out", str(path)]))
-        theirs = read_json(path / CONFIG)["experiment_config"]
+        args = module.parser().parse_args([*self.argv(), "--out", str(path)])
+        theirs = read_json(path / CONFIG)
         for key in ("case", "seed", "backend", "preset", "generations_before",
-                    "generations_after", "trials"):
-            if key in args and key in theirs and theirs[key] != args[key]:
-                return f"{key} {theirs[key]} (this sweep: {args[key]})"
-        return ""
+                    "generations_after", "trials"):  # the options a sweep sets
+            mine, other = getattr(args, key, None), theirs["experiment_config"].get(key)
+            if key in theirs["experiment_config"] and hasattr(args, key) and mine != other:
+                return f"{key} {other} (this sweep: {mine})"
+        ours = module.build_run(module.config_from_args(args), path).record
+        if config_digest(theirs) == config_digest(ours):
+            return ""
+        ours = json.loads(json.dumps(ours))  # as config.json holds it: lists, not tuples
+        changed = sorted(k for k in set(ours) | set(theirs)
+                         if k != "versions" and ours.get(k) != theirs.get(k))
+        return f"its {', '.join(changed)} differ from what this code makes"
 
     def generations(self) -> int:
         """Its generations (from the options, else the experiment's defaults)."""

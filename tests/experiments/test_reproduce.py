@@ -91,6 +91,14 @@ def test_a_sweep_on_a_local_cluster_equals_the_runs_by_hand(tmp_path_factory, ca
                         "both"])  # 40 trials, not 5
     assert "holds a run of other settings (trials 5 (this sweep: 40))" in \
         capsys.readouterr().err
+    # ... nor a finished run this code would configure otherwise (an older version's)
+    config = moved / "arm/minimal/selective/goal/seed0/config.json"
+    record = json.loads(config.read_text())
+    record["qdsega"]["alpha"] = 0.25
+    config.write_text(json.dumps(record))
+    with pytest.raises(SystemExit):
+        reproduce.main(["--out", str(moved), *BOTH])
+    assert "its qdsega differ from what this code makes" in capsys.readouterr().err
 
 
 def test_a_killed_sweep_resumes_on_a_cluster_by_address_to_the_runs_by_hand(tmp_path, by_hand,
