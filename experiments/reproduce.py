@@ -206,12 +206,11 @@ def _finished(path: Path, stop_after: int | None) -> bool:
 
 
 def run_part(out: str, run: SweepRun, *, stop_after: int | None = None,
-             start_from: SweepRun | None = None, after: Any = None) -> dict[str, Any]:
+             start_from: SweepRun | None = None) -> dict[str, Any]:
     """One task, in a worker: ``run`` in ``OUT/run.path`` until ``stop_after`` generations
     (or the end), skipped when done, resumed when unfinished, else started (from the state
-    of ``start_from`` before the change with ``--from``). ``after``: the task it waits for.
-    Raises RuntimeError with the run's one-line error when it fails."""
-    del after  # only orders the tasks
+    of ``start_from`` before the change with ``--from``). Raises RuntimeError with the
+    run's one-line error when it fails."""
     path = Path(out) / run.path
     if _finished(path, stop_after):
         return {"path": run.path, "ran": False}
@@ -266,32 +265,56 @@ def dashboard(client) -> str:
         return ""
 
 
-def submit(client, out: Path, runs: list[SweepRun]) -> dict[Any, SweepRun]:
-    """The sweep's tasks; returns future -> run of the tasks that end a run (an arm goal
-    run's first part only orders the others). Each task is named by its run's path and
-    the sweep's OUT (two sweeps on one cluster share no task); ``runs`` come longest first
-    and are prioritised so, a first part just above its own run."""
-    tag = hashlib.sha256(str(out.resolve()).encode()).hexdigest()[:8]
-    by_path = {r.path: r for r in runs}
-    ends: dict[Any, SweepRun] = {}
-    firsts: dict[str, Any] = {}
-    for rank, run in zip(range(len(runs), 0, -1), runs, strict=True):
-        if run.experiment == "arm":
+@dataclass
+class Tasks:
+    """A sweep's tasks on its cluster. A run is one task, but an arm goal run's generations
+    before the change are a task of their own (its *first part*), and the runs that need
+    them (the goal run's rest, the orbit run with ``--from``) are submitted when it has
+    ended: submitted with it as a dependency, Dask would place them on the worker that ran
+    it, behind its next long task, while another worker idles."""
+
+    client: Any
+    out: Path
+    runs: list[SweepRun]
+    ends: dict[Any, SweepRun] = dataclasses.field(default_factory=dict)  # future -> run
+    #: first part -> the runs waiting for it, with their --from source and priority
+    waiting: dict[Any, list[tuple[SweepRun, SweepRun | None, int]]] = dataclasses.field(
+        default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.tag = hashlib.sha256(str(self.out.resolve()).encode()).hexdigest()[:8]
+
+    def submit(self, run: SweepRun, priority: int, **options: Any) -> Any:
+        key = f"{run.path}@{options['stop_after']}" if "stop_after" in options else run.path
+        return self.client.submit(run_part, str(self.out), run, key=f"{key}@{self.tag}",
+                                  pure=False, priority=priority, **options)
+
+    def start(self) -> None:
+        """Submit every run (``runs`` come longest first, and are prioritised so; a first
+        part just above its own run)."""
+        by_path = {r.path: r for r in self.runs}
+        firsts: dict[str, Any] = {}
+        for rank, run in zip(range(len(self.runs), 0, -1), self.runs, strict=True):
+            if run.experiment != "arm":
+                self.ends[self.submit(run, 2 * rank)] = run
+                continue
             goal = dataclasses.replace(run, case="goal")
-            b = goal.generations_before()
             if goal.path not in firsts:
-                firsts[goal.path] = client.submit(
-                    run_part, str(out), goal, stop_after=b, key=f"{goal.path}@{b}@{tag}",
-                    pure=False, priority=2 * rank + 1)
+                firsts[goal.path] = self.submit(goal, 2 * rank + 1,
+                                                stop_after=goal.generations_before())
+                self.waiting[firsts[goal.path]] = []
             start_from = by_path.get(goal.path) if run.case == "orbit" else None
-            future = client.submit(run_part, str(out), run, start_from=start_from,
-                                   after=firsts[goal.path], key=f"{run.path}@{tag}",
-                                   pure=False, priority=2 * rank)
-        else:
-            future = client.submit(run_part, str(out), run, key=f"{run.path}@{tag}",
-                                   pure=False, priority=2 * rank)
-        ends[future] = run
-    return ends
+            self.waiting[firsts[goal.path]].append((run, start_from, 2 * rank))
+
+    def first_part_ended(self, future: Any) -> list[tuple[SweepRun, Any]]:
+        """Submit the runs waiting for this first part; if it failed, return them with it
+        (they fail with it) instead."""
+        waiting = self.waiting.pop(future)
+        if future.status != "finished":
+            return [(run, future) for run, _, _ in waiting]
+        for run, start_from, priority in waiting:
+            self.ends[self.submit(run, priority, start_from=start_from)] = run
+        return []
 
 
 def _running(out: Path, paths: set[str]) -> set[str]:
@@ -299,18 +322,19 @@ def _running(out: Path, paths: set[str]) -> set[str]:
     return {p for p in paths if in_use(out / p)}
 
 
-def progress(client, out: Path, ends: dict[Any, SweepRun]) -> list[str]:
+def progress(tasks: Tasks) -> list[str]:
     """Wait for every task, showing runs done / running / left (a bar on a terminal, a line
     at each run's end and every ``HEARTBEAT_S`` in a log); returns the failed runs' errors,
     each printed as it happens."""
     from dask.distributed import wait
 
-    total, failures = len(ends), []
-    paths = {r.path: r for r in ends.values()}
-    link = dashboard(client)
+    out, total, failures = tasks.out, len(tasks.runs), []
+    paths = {r.path: r for r in tasks.runs}
+    link = dashboard(tasks.client)
     tty = sys.stderr.isatty()
     bar = tqdm(total=total, desc="runs", unit="run", disable=not tty, dynamic_ncols=True)
-    pending, done, last = set(ends), 0, 0.0
+    done, last = 0, 0.0
+    pending = set(tasks.ends) | set(tasks.waiting)
     while pending:
         try:
             finished, pending = wait(pending, timeout=1.0 if tty else HEARTBEAT_S,
@@ -322,17 +346,24 @@ def progress(client, out: Path, ends: dict[Any, SweepRun]) -> list[str]:
             if not finished:
                 raise
             pending -= finished
+        ended = []
         for future in finished:
+            if future in tasks.waiting:  # a first part: its runs go on, or fail with it
+                ended += tasks.first_part_ended(future)
+                pending |= {f for f in tasks.ends if not f.done()} - set(finished)
+            else:
+                ended.append((tasks.ends[future], future))
+        for run, future in ended:
             done += 1
             if future.status != "finished":
-                failures.append(_failure(ends[future], future))
+                failures.append(_failure(run, future))
                 tqdm.write(f"failed: {failures[-1]}", file=sys.stderr)
-        running = _running(out, {ends[f].path for f in pending})
+        running = _running(out, set(paths)) - {r.path for f, r in tasks.ends.items() if f.done()}
         now = time.monotonic()
         if tty:
-            bar.update(len(finished))
+            bar.update(len(ended))
             bar.set_postfix_str(f"{len(running)} running" + (f", {link}" if link else ""))
-        elif finished or now - last >= HEARTBEAT_S:
+        elif ended or now - last >= HEARTBEAT_S:
             last = now
             where = ", ".join(f"{p} {_generations_done(out / p)}/{paths[p].generations()}"
                               for p in sorted(running))
@@ -471,7 +502,9 @@ def main(argv: list[str] | None = None) -> int:
               "workers" + (f"; dashboard {link}" if link else "")
               + ("; waiting for a worker to join" if not n_workers else ""),
               file=sys.stderr, flush=True)
-        failures = progress(client, args.out, submit(client, args.out, runs))
+        tasks = Tasks(client, args.out, runs)
+        tasks.start()
+        failures = progress(tasks)
     except KeyboardInterrupt:
         print(f"{prog}: interrupted; the finished runs are kept, the same command resumes "
               "the others", file=sys.stderr)

@@ -248,3 +248,53 @@ def test_a_report_needs_a_sweep(tmp_path, capsys, plan, expected):
         lines = capsys.readouterr().err.strip().splitlines()
         assert err.value.code == 2 and len(lines) == 1 and expected in lines[0], lines
     assert sorted(p.name for p in tmp_path.iterdir()) == ([] if plan is None else ["sweep.json"])
+
+
+class _FakeFuture:
+    def __init__(self, key):
+        self.key, self.status = key, "pending"
+
+    def done(self):
+        return self.status != "pending"
+
+
+class _FakeClient:
+    """Records what is submitted (a task's arguments must hold no future: Dask would then
+    place it on the worker that holds the future's result, behind its next task)."""
+
+    def __init__(self):
+        self.submitted = []
+
+    def submit(self, fn, *args, key, pure, priority, **kwargs):
+        assert not any(isinstance(v, _FakeFuture) for v in (*args, *kwargs.values()))
+        self.submitted.append((key.split("@")[:-1], priority, kwargs))
+        return _FakeFuture(key)
+
+
+def test_runs_that_wait_for_a_first_part_are_submitted_when_it_ends(tmp_path):
+    runs = reproduce.plan(experiments=["arm", "legged"], backends=["physics"],
+                          presets=["selective"], seeds=[0], scale=reproduce.SCALES["paper"],
+                          trials=None)
+    client = _FakeClient()
+    tasks = reproduce.Tasks(client, tmp_path, runs)
+    tasks.start()
+    # at first: the legged run and the arm goal run's first 30 generations, longest first
+    assert [k for k, _, _ in client.submitted] == [["legged/physics/selective/seed0"],
+                                                    ["arm/physics/selective/goal/seed0", "30"]]
+    assert client.submitted[0][1] > client.submitted[1][1]
+    (first,) = tasks.waiting
+    first.status = "finished"
+    assert tasks.first_part_ended(first) == []
+    later = {k[0]: kw for k, _, kw in client.submitted[2:]}
+    assert set(later) == {"arm/physics/selective/goal/seed0",
+                          "arm/physics/selective/orbit/seed0"}
+    assert later["arm/physics/selective/orbit/seed0"]["start_from"].case == "goal"
+    assert later["arm/physics/selective/goal/seed0"]["start_from"] is None
+    # a first part that failed fails its runs, and submits nothing
+    client = _FakeClient()
+    tasks = reproduce.Tasks(client, tmp_path, runs)
+    tasks.start()
+    (first,) = tasks.waiting
+    first.status = "error"
+    failed = tasks.first_part_ended(first)
+    assert sorted(r.case for r, f in failed) == ["goal", "orbit"] and len(client.submitted) == 2
