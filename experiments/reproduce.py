@@ -277,6 +277,7 @@ class Tasks:
     out: Path
     runs: list[SweepRun]
     ends: dict[Any, SweepRun] = dataclasses.field(default_factory=dict)  # future -> run
+    kept: list[SweepRun] = dataclasses.field(default_factory=list)  # finished before
     #: first part -> the runs waiting for it, with their --from source and priority
     waiting: dict[Any, list[tuple[SweepRun, SweepRun | None, int]]] = dataclasses.field(
         default_factory=dict)
@@ -290,20 +291,27 @@ class Tasks:
                                   pure=False, priority=priority, **options)
 
     def start(self) -> None:
-        """Submit every run (``runs`` come longest first, and are prioritised so; a first
-        part just above its own run)."""
+        """Submit every run that is not finished (``runs`` come longest first, and are
+        prioritised so; a first part just above its own run). Finished runs go to
+        ``kept`` without a task (a task would wait behind the long ones for nothing)."""
         by_path = {r.path: r for r in self.runs}
         firsts: dict[str, Any] = {}
+        self.kept = [r for r in self.runs if _finished(self.out / r.path, None)]
         for rank, run in zip(range(len(self.runs), 0, -1), self.runs, strict=True):
+            if run in self.kept:
+                continue
             if run.experiment != "arm":
                 self.ends[self.submit(run, 2 * rank)] = run
                 continue
             goal = dataclasses.replace(run, case="goal")
-            if goal.path not in firsts:
-                firsts[goal.path] = self.submit(goal, 2 * rank + 1,
-                                                stop_after=goal.generations_before())
-                self.waiting[firsts[goal.path]] = []
             start_from = by_path.get(goal.path) if run.case == "orbit" else None
+            b = goal.generations_before()
+            if _finished(self.out / goal.path, b):  # its first part is done already
+                self.ends[self.submit(run, 2 * rank, start_from=start_from)] = run
+                continue
+            if goal.path not in firsts:
+                firsts[goal.path] = self.submit(goal, 2 * rank + 1, stop_after=b)
+                self.waiting[firsts[goal.path]] = []
             self.waiting[firsts[goal.path]].append((run, start_from, 2 * rank))
 
     def first_part_ended(self, future: Any) -> list[tuple[SweepRun, Any]]:
@@ -332,8 +340,9 @@ def progress(tasks: Tasks) -> list[str]:
     paths = {r.path: r for r in tasks.runs}
     link = dashboard(tasks.client)
     tty = sys.stderr.isatty()
-    bar = tqdm(total=total, desc="runs", unit="run", disable=not tty, dynamic_ncols=True)
-    done, last = 0, 0.0
+    bar = tqdm(total=total, initial=len(tasks.kept), desc="runs", unit="run", disable=not tty,
+               dynamic_ncols=True)
+    done, last = len(tasks.kept), 0.0
     pending = set(tasks.ends) | set(tasks.waiting)
     while pending:
         try:
@@ -495,15 +504,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args.out.mkdir(parents=True, exist_ok=True)
         record_plan(args.out, runs, known)
-        kept = sum((args.out / r.path / SUMMARY).exists() for r in runs)
         link = dashboard(client)
         n_workers = len(client.scheduler_info()["workers"])
-        print(f"sweep: {len(runs)} runs ({kept} finished before, kept) on {n_workers} Dask "
-              "workers" + (f"; dashboard {link}" if link else "")
-              + ("; waiting for a worker to join" if not n_workers else ""),
-              file=sys.stderr, flush=True)
         tasks = Tasks(client, args.out, runs)
         tasks.start()
+        print(f"sweep: {len(runs)} runs ({len(tasks.kept)} finished before, kept) on "
+              f"{n_workers} Dask workers" + (f"; dashboard {link}" if link else "")
+              + ("; waiting for a worker to join" if not n_workers else ""),
+              file=sys.stderr, flush=True)
         failures = progress(tasks)
     except KeyboardInterrupt:
         print(f"{prog}: interrupted; the finished runs are kept, the same command resumes "

@@ -298,3 +298,23 @@ def test_runs_that_wait_for_a_first_part_are_submitted_when_it_ends(tmp_path):
     first.status = "error"
     failed = tasks.first_part_ended(first)
     assert sorted(r.case for r, f in failed) == ["goal", "orbit"] and len(client.submitted) == 2
+
+
+def test_finished_runs_and_first_parts_get_no_task(tmp_path):
+    runs = reproduce.plan(experiments=["arm", "legged"], backends=["physics"],
+                          presets=["selective"], seeds=[0], scale=reproduce.SCALES["paper"],
+                          trials=None)
+    legged = tmp_path / "legged/physics/selective/seed0"
+    legged.mkdir(parents=True)
+    io.write_json(legged / "summary.json", {"finished": True})
+    goal = tmp_path / "arm/physics/selective/goal/seed0"  # stopped after its generation 30
+    goal.mkdir(parents=True)
+    io.write_csv(goal / "metrics.csv", [{"generation": g} for g in range(1, 31)])
+    (goal / "checkpoint-gen030.npz").write_bytes(b"")
+    client = _FakeClient()
+    tasks = reproduce.Tasks(client, tmp_path, runs)
+    tasks.start()
+    assert [r.path for r in tasks.kept] == ["legged/physics/selective/seed0"]
+    assert not tasks.waiting  # the goal run's rest and the orbit run go at once
+    assert sorted(k[0] for k, _, _ in client.submitted) == [
+        "arm/physics/selective/goal/seed0", "arm/physics/selective/orbit/seed0"]
