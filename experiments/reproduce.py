@@ -27,8 +27,10 @@ import argparse
 import contextlib
 import dataclasses
 import hashlib
+import heapq
 import importlib.util
 import io
+import itertools
 import json
 import logging
 import os
@@ -269,9 +271,11 @@ def dashboard(client) -> str:
 class Tasks:
     """A sweep's tasks on its cluster. A run is one task, but an arm goal run's generations
     before the change are a task of their own (its *first part*), and the runs that need
-    them (the goal run's rest, the orbit run with ``--from``) are submitted when it has
-    ended: submitted with it as a dependency, Dask would place them on the worker that ran
-    it, behind its next long task, while another worker idles."""
+    them (the goal run's rest, the orbit run with ``--from``) become ready when it has
+    ended (submitted with it as a dependency, Dask would place them on the worker that ran
+    it). Tasks are handed to the cluster only as worker threads come free, highest priority
+    first: submitted all at once, their keys sharing no task group, Dask gave every one of
+    them to the same worker while the other sat idle."""
 
     client: Any
     out: Path
@@ -281,47 +285,68 @@ class Tasks:
     #: first part -> the runs waiting for it, with their --from source and priority
     waiting: dict[Any, list[tuple[SweepRun, SweepRun | None, int]]] = dataclasses.field(
         default_factory=dict)
+    in_flight: set = dataclasses.field(default_factory=set)  # submitted, not yet ended
+    #: a heap of (-priority, order, run, options, runs waiting for it or None)
+    ready: list = dataclasses.field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.tag = hashlib.sha256(str(self.out.resolve()).encode()).hexdigest()[:8]
+        self._order = itertools.count()  # ties of priority: first made ready, first
 
-    def submit(self, run: SweepRun, priority: int, **options: Any) -> Any:
-        key = f"{run.path}@{options['stop_after']}" if "stop_after" in options else run.path
-        return self.client.submit(run_part, str(self.out), run, key=f"{key}@{self.tag}",
-                                  pure=False, priority=priority, **options)
+    def _make_ready(self, run: SweepRun, priority: int, waiting: list | None = None,
+                    **options: Any) -> None:
+        heapq.heappush(self.ready, (-priority, next(self._order), run, options, waiting))
 
     def start(self) -> None:
-        """Submit every run that is not finished (``runs`` come longest first, and are
-        prioritised so; a first part just above its own run). Finished runs go to
-        ``kept`` without a task (a task would wait behind the long ones for nothing)."""
+        """Make every run that is not finished ready (``runs`` come longest first, and are
+        prioritised so; a first part just above its own run). Finished runs go to ``kept``
+        without a task (a task would wait behind the long ones for nothing)."""
         by_path = {r.path: r for r in self.runs}
-        firsts: dict[str, Any] = {}
+        firsts: dict[str, list] = {}
         self.kept = [r for r in self.runs if _finished(self.out / r.path, None)]
         for rank, run in zip(range(len(self.runs), 0, -1), self.runs, strict=True):
             if run in self.kept:
                 continue
             if run.experiment != "arm":
-                self.ends[self.submit(run, 2 * rank)] = run
+                self._make_ready(run, 2 * rank)
                 continue
             goal = dataclasses.replace(run, case="goal")
             start_from = by_path.get(goal.path) if run.case == "orbit" else None
             b = goal.generations_before()
             if _finished(self.out / goal.path, b):  # its first part is done already
-                self.ends[self.submit(run, 2 * rank, start_from=start_from)] = run
+                self._make_ready(run, 2 * rank, start_from=start_from)
                 continue
             if goal.path not in firsts:
-                firsts[goal.path] = self.submit(goal, 2 * rank + 1, stop_after=b)
-                self.waiting[firsts[goal.path]] = []
-            self.waiting[firsts[goal.path]].append((run, start_from, 2 * rank))
+                firsts[goal.path] = []
+                self._make_ready(goal, 2 * rank + 1, waiting=firsts[goal.path], stop_after=b)
+            firsts[goal.path].append((run, start_from, 2 * rank))
+
+    def fill(self) -> None:
+        """Submit ready tasks, highest priority first, while a worker thread is free."""
+        try:
+            slots = sum(w.get("nthreads", 1) for w in
+                        self.client.scheduler_info()["workers"].values())
+        except Exception:  # noqa: BLE001 - the scheduler's answer is only a hint
+            slots = 1
+        while self.ready and len(self.in_flight) < max(slots, 1):
+            priority, _, run, options, waiting = heapq.heappop(self.ready)
+            key = f"{run.path}@{options['stop_after']}" if "stop_after" in options else run.path
+            future = self.client.submit(run_part, str(self.out), run, key=f"{key}@{self.tag}",
+                                        pure=False, priority=-priority, **options)
+            self.in_flight.add(future)
+            if waiting is None:
+                self.ends[future] = run
+            else:
+                self.waiting[future] = waiting
 
     def first_part_ended(self, future: Any) -> list[tuple[SweepRun, Any]]:
-        """Submit the runs waiting for this first part; if it failed, return them with it
-        (they fail with it) instead."""
+        """Make the runs waiting for this first part ready; if it failed, return them with
+        it (they fail with it) instead."""
         waiting = self.waiting.pop(future)
         if future.status != "finished":
             return [(run, future) for run, _, _ in waiting]
         for run, start_from, priority in waiting:
-            self.ends[self.submit(run, priority, start_from=start_from)] = run
+            self._make_ready(run, priority, start_from=start_from)
         return []
 
 
@@ -343,25 +368,25 @@ def progress(tasks: Tasks) -> list[str]:
     bar = tqdm(total=total, initial=len(tasks.kept), desc="runs", unit="run", disable=not tty,
                dynamic_ncols=True)
     done, last = len(tasks.kept), 0.0
-    pending = set(tasks.ends) | set(tasks.waiting)
-    while pending:
+    tasks.fill()
+    while tasks.in_flight:
         try:
-            finished, pending = wait(pending, timeout=1.0 if tty else HEARTBEAT_S,
-                                     return_when="FIRST_COMPLETED")
+            finished, _ = wait(set(tasks.in_flight), timeout=1.0 if tty else HEARTBEAT_S,
+                               return_when="FIRST_COMPLETED")
         except TimeoutError:
             finished = set()
         except Exception:  # noqa: BLE001 - e.g. cancelled tasks (the scheduler lost them)
-            finished = {f for f in pending if f.done()}
+            finished = {f for f in tasks.in_flight if f.done()}
             if not finished:
                 raise
-            pending -= finished
+        tasks.in_flight -= finished
         ended = []
         for future in finished:
             if future in tasks.waiting:  # a first part: its runs go on, or fail with it
                 ended += tasks.first_part_ended(future)
-                pending |= {f for f in tasks.ends if not f.done()} - set(finished)
             else:
                 ended.append((tasks.ends[future], future))
+        tasks.fill()
         for run, future in ended:
             done += 1
             if future.status != "finished":

@@ -262,8 +262,11 @@ class _FakeClient:
     """Records what is submitted (a task's arguments must hold no future: Dask would then
     place it on the worker that holds the future's result, behind its next task)."""
 
-    def __init__(self):
-        self.submitted = []
+    def __init__(self, threads=8):
+        self.submitted, self.threads = [], threads
+
+    def scheduler_info(self):
+        return {"workers": {"w": {"nthreads": self.threads}}}
 
     def submit(self, fn, *args, key, pure, priority, **kwargs):
         assert not any(isinstance(v, _FakeFuture) for v in (*args, *kwargs.values()))
@@ -275,16 +278,23 @@ def test_runs_that_wait_for_a_first_part_are_submitted_when_it_ends(tmp_path):
     runs = reproduce.plan(experiments=["arm", "legged"], backends=["physics"],
                           presets=["selective"], seeds=[0], scale=reproduce.SCALES["paper"],
                           trials=None)
-    client = _FakeClient()
+    client = _FakeClient(threads=1)
     tasks = reproduce.Tasks(client, tmp_path, runs)
     tasks.start()
-    # at first: the legged run and the arm goal run's first 30 generations, longest first
-    assert [k for k, _, _ in client.submitted] == [["legged/physics/selective/seed0"],
-                                                    ["arm/physics/selective/goal/seed0", "30"]]
+    tasks.fill()  # one thread: one task, the longest run first
+    assert [k for k, _, _ in client.submitted] == [["legged/physics/selective/seed0"]]
+    (legged,) = tasks.in_flight
+    legged.status = "finished"
+    tasks.in_flight.clear()
+    tasks.fill()  # then the arm goal run's first 30 generations
+    assert client.submitted[1][0] == ["arm/physics/selective/goal/seed0", "30"]
     assert client.submitted[0][1] > client.submitted[1][1]
     (first,) = tasks.waiting
     first.status = "finished"
+    tasks.in_flight.clear()
     assert tasks.first_part_ended(first) == []
+    client.threads = 8
+    tasks.fill()
     later = {k[0]: kw for k, _, kw in client.submitted[2:]}
     assert set(later) == {"arm/physics/selective/goal/seed0",
                           "arm/physics/selective/orbit/seed0"}
@@ -294,9 +304,11 @@ def test_runs_that_wait_for_a_first_part_are_submitted_when_it_ends(tmp_path):
     client = _FakeClient()
     tasks = reproduce.Tasks(client, tmp_path, runs)
     tasks.start()
+    tasks.fill()
     (first,) = tasks.waiting
     first.status = "error"
     failed = tasks.first_part_ended(first)
+    tasks.fill()
     assert sorted(r.case for r, f in failed) == ["goal", "orbit"] and len(client.submitted) == 2
 
 
@@ -314,6 +326,7 @@ def test_finished_runs_and_first_parts_get_no_task(tmp_path):
     client = _FakeClient()
     tasks = reproduce.Tasks(client, tmp_path, runs)
     tasks.start()
+    tasks.fill()
     assert [r.path for r in tasks.kept] == ["legged/physics/selective/seed0"]
     assert not tasks.waiting  # the goal run's rest and the orbit run go at once
     assert sorted(k[0] for k, _, _ in client.submitted) == [
