@@ -11,8 +11,8 @@ import time
 import pytest
 
 from experiments import arm_environment_change as arm_exp
+from experiments import dask_sweep, report, reproduce
 from experiments import legged_leg_failure as legged_exp
-from experiments import report, reproduce
 from qdsega import io
 
 SMOKE = ["--scale", "smoke", "--seeds", "0", "--presets", "selective"]
@@ -279,7 +279,7 @@ def test_runs_that_wait_for_a_first_part_are_submitted_when_it_ends(tmp_path):
                           presets=["selective"], seeds=[0], scale=reproduce.SCALES["paper"],
                           trials=None)
     client = _FakeClient(threads=1)
-    tasks = reproduce.Tasks(client, tmp_path, runs)
+    tasks = dask_sweep.Tasks(client, tmp_path, runs)
     tasks.start()
     tasks.fill()  # one thread: one task, the longest run first
     assert [k for k, _, _ in client.submitted] == [["legged/physics/selective/seed0"]]
@@ -302,7 +302,7 @@ def test_runs_that_wait_for_a_first_part_are_submitted_when_it_ends(tmp_path):
     assert later["arm/physics/selective/goal/seed0"]["start_from"] is None
     # a first part that failed fails its runs, and submits nothing
     client = _FakeClient()
-    tasks = reproduce.Tasks(client, tmp_path, runs)
+    tasks = dask_sweep.Tasks(client, tmp_path, runs)
     tasks.start()
     tasks.fill()
     (first,) = tasks.waiting
@@ -324,7 +324,7 @@ def test_finished_runs_and_first_parts_get_no_task(tmp_path):
     io.write_csv(goal / "metrics.csv", [{"generation": g} for g in range(1, 31)])
     (goal / "checkpoint-gen030.npz").write_bytes(b"")
     client = _FakeClient()
-    tasks = reproduce.Tasks(client, tmp_path, runs)
+    tasks = dask_sweep.Tasks(client, tmp_path, runs)
     tasks.start()
     tasks.fill()
     assert [r.path for r in tasks.kept] == ["legged/physics/selective/seed0"]
