@@ -229,7 +229,7 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
         start = time.perf_counter()
         for i in range(0, n_steps, batch):
             b, a = before[i:i + batch], after[i:i + batch]
-            ramp_end = max(sim.schedule(x, y)[3] for x, y in zip(b, a, strict=True))
+            ramp_end = max(sim.plan(x, y).end for x, y in zip(b, a, strict=True))
             n = int(np.ceil((ramp_end + sim.config.first_settle_s) / sim.dt)) + 1
             control = np.stack([sim.control(x, y, n) for x, y in zip(b, a, strict=True)])
             rollout.rollout(sim.model, sim.batch.datas, initial[i:i + batch], control, nstep=n,

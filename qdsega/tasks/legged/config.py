@@ -113,6 +113,11 @@ class LeggedPhysicsConfig:
     swing_time_s: float = choice(0.20, "ramp time of the swing phase: a 35 deg turn, a 6 cm "
                                  "stroke, at ~0.3 m/s")
     lower_time_s: float = choice(0.10, "ramp time of the lower phase")
+    still_step_order: Literal["lift_first", "support_first"] = choice(
+        "support_first", "a step in which no planted leg swings moves the body nowhere: its "
+        "feet land before others lift, so it always stands on the stance before or after it "
+        "(lift_first: lift, swing, lower as in a drive; then a side of 4 working legs in 3 "
+        "phase groups has no foot down in some step, and no gait of legs 1, 3 broken stands)")
     tolerance_deg: float = choice(2.0, "a joint has arrived within 2 deg of its target (a lift "
                                   "servo sags ~1 deg under a 10 N foot, README)")
     velocity_tolerance: float = choice(0.2, "... and turns slower than 0.2 rad/s")
@@ -147,6 +152,9 @@ class LeggedPhysicsConfig:
         "Results do not depend on it (tested)")
 
     def __post_init__(self) -> None:
+        if self.still_step_order not in ("lift_first", "support_first"):
+            raise ValueError(f"still_step_order must be 'lift_first' or 'support_first', got "
+                             f"{self.still_step_order!r}")
         if min(self.lift_time_s, self.swing_time_s, self.lower_time_s) <= 0:
             raise ValueError("phase times must be > 0")
         if min(self.tolerance_deg, self.settle_timeout_s, self.rest_settle_s,

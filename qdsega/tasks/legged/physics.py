@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
+import mujoco
 import numpy as np
 from numba import njit
 
@@ -29,6 +30,7 @@ from qdsega.layered import (
 )
 from qdsega.sim.cache import TransitionCache, transition_key
 from qdsega.sim.models import compile_mjcf
+from qdsega.sim.rollout import STATE_SPEC
 from qdsega.subset import ClosedSubset
 from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.simulator import TransitionSimulator, body_delta, scene, torso_pose
@@ -125,6 +127,20 @@ class LeggedPhysics:
         """The settled state of a stance (1-4), settling it first if needed."""
         self.rest([leg_states])
         return self.stances[transition_key(leg_states)][0]
+
+    def com_offset(self) -> tuple[float, float]:
+        """The whole robot's centre of mass in the torso's frame (forward, left) [m], the
+        robot at rest in its initial stance (broken legs folded shift it)."""
+        from qdsega.tasks.legged.reference import initial_stance
+
+        state = self.rest_state(initial_stance(self))
+        data = mujoco.MjData(self.model)
+        mujoco.mj_setState(self.model, data, state, STATE_SPEC)
+        mujoco.mj_forward(self.model, data)
+        torso = self.model.body("torso").id
+        offset = data.subtree_com[torso] - data.xpos[torso]
+        local = data.xmat[torso].reshape(3, 3).T @ offset
+        return float(local[0]), float(local[1])
 
     def steps(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[int]:
         """Cache rows of the steps (before, after) in leg states 1-4, simulating new ones."""

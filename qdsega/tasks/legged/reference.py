@@ -26,43 +26,57 @@ def initial_stance(physics: LeggedPhysics) -> np.ndarray:
 
 
 def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
-    """The minimal model's optimal gaits run in physics: the physics reference speed.
+    """The physics reference speed of this body: the farthest gait found that walks in
+    MuJoCo, run as one continuous simulation (``kind`` "measured").
 
-    Every gait of the minimal model's balanced optimal family (``gait.balanced_gaits``) is
-    chained on cached steps from the initial stance; the reference is the one that goes
-    farthest without a tumble or a lower-agent failure (``kind`` "measured"). Where none
-    stands (in this model, legs 1 and 3 broken: each gait of the family has a step in which
-    only two feet are on the ground during the swing, and the robot falls), the reference
-    is the minimal bound for this body scaled by the intact body's measured efficiency
-    (``kind`` "scaled"), and says so.
+    Two sources: the minimal model's balanced optimal family (``gait.balanced_gaits``)
+    chained on cached steps from the initial stance, and the wider search of periodic gaits
+    (``search.search_reference``). The standing ones are run continuously; the reference
+    is the one that goes farthest there without a tumble or a lower-agent failure, and says
+    where it came from (``source``). The minimal model's bound for this body stays beside
+    it (``minimal_distance_per_step``, an upper bound: the minimal model's step grows with
+    the number of drivers, a foot's stroke does not).
+
+    Raises:
+        RuntimeError: no gait found stands in physics.
     """
     from qdsega.tasks.legged.gait import balanced_gaits
+    from qdsega.tasks.legged.search import search_reference
     from qdsega.tasks.legged.task import LeggedTask
 
     n = physics.evaluation_steps
     minimal = LeggedTask.minimal(physics.legged, physics.broken_legs, evaluation_steps=n)
     bound = minimal.optimal_distance_per_step()
     family = balanced_gaits(minimal, n)
-    best, fallen = None, 0
+    standing, fallen = [], 0
     for _, targets in family:
         run = physics.chain(reached(physics, targets), initial_stance(physics))
         if run["stopped_at"] is not None:
             fallen += 1
-        elif best is None or run["poses"][-1, 0] > best[1]["poses"][-1, 0]:
-            best = (targets, run)
-    ref: dict[str, Any] = {"minimal_distance_per_step": bound, "family_size": len(family),
-                           "family_fallen": fallen}
-    if best is not None:
-        end = best[1]["poses"][-1]
-        ref.update(kind="measured", targets=best[0], poses=best[1]["poses"],
-                   distance_per_step=float(end[0]) / n, lateral_per_step=float(end[1]) / n)
-    elif not physics.broken_legs:
-        raise RuntimeError("no gait of the minimal model's optimal family stands in physics "
-                           "with the intact body")
-    else:
-        intact = LeggedPhysics(physics.legged, (), physics.config, evaluation_steps=n).reference()
-        efficiency = intact["distance_per_step"] / intact["minimal_distance_per_step"]
-        ref.update(kind="scaled", efficiency=efficiency, distance_per_step=bound * efficiency)
+        else:
+            standing.append((float(run["poses"][-1, 0]), len(standing), targets))
+    best = None
+    for _, _, targets in sorted(standing, key=lambda c: (-c[0], c[1]))[:4]:
+        run = continuous_run(physics, targets)
+        if run["stopped_at"] is None and (best is None or run["poses"][-1, 0] >
+                                          best[1]["poses"][-1, 0]):
+            best = (reached(physics, targets), run)
+    search = search_reference(physics)
+    ref: dict[str, Any] = {
+        "kind": "measured", "minimal_distance_per_step": bound, "family_size": len(family),
+        "family_fallen": fallen,
+        "search": {k: v for k, v in search.items() if k not in ("targets", "poses")}}
+    source = "minimal optimal family"
+    if search["targets"] is not None and (best is None or search["poses"][-1, 0] >
+                                          best[1]["poses"][-1, 0]):
+        best, source = (search["targets"], {"poses": search["poses"]}), "search"
+    if best is None:
+        raise RuntimeError(f"no gait found stands in physics with legs "
+                           f"{list(physics.broken_legs) or 'none'} broken")
+    end = best[1]["poses"][-1]
+    ref.update(source=source, targets=best[0], poses=best[1]["poses"],
+               distance_per_step=float(end[0]) / n, lateral_per_step=float(end[1]) / n,
+               heading_deg=float(np.degrees(end[2])))
     return ref
 
 

@@ -10,7 +10,10 @@ up to three phases, each with cosine setpoint ramps:
 
 Lifting before swinging and lowering after it is what keeps a returning foot from
 dragging on the ground (a 2 -> 3 leg swings in the air); a phase that no leg needs is
-skipped. After the ramps the step has *arrived* when every working joint is within
+skipped. A step in which no planted leg swings (nothing drives, the body stays) is run
+*support first* instead (``plan``, ``LeggedPhysicsConfig.still_step_order``): feet in the
+air swing and land before others lift. After the ramps the step has *arrived* when every
+working joint is within
 ``tolerance_deg`` of its target and turns slower than ``velocity_tolerance`` and the torso
 is at rest (``body_speed_tolerance``). The simulation of each step until its verdict is
 known (arrived, fallen, failed) and the verdicts otherwise (``SATURATED``, ``TIMEOUT``,
@@ -26,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -88,6 +92,16 @@ def body_delta(start: tuple[float, float, float], end: tuple[float, float, float
     c, s = math.cos(th0), math.sin(th0)
     turn = (end[2] - th0 + math.pi) % (2.0 * math.pi) - math.pi
     return c * dxw + s * dyw, -s * dxw + c * dyw, turn
+
+
+class StepPlan(NamedTuple):
+    """Ramp start times [s] of one step's working legs (``TransitionSimulator.plan``)."""
+
+    swing_start: np.ndarray  # (n_working,)
+    lift_start: np.ndarray  # (n_working,) the lift or lower ramp
+    lift_time: np.ndarray  # (n_working,) its duration
+    end: float  # the end of the last ramp
+    support_first: bool  # no planted leg swings: feet land before others lift
 
 
 @dataclass
@@ -154,29 +168,53 @@ class TransitionSimulator:
         swing, lift = self.targets(leg_states)
         return np.stack([swing, lift], axis=-1).reshape(*swing.shape[:-1], -1)
 
-    def schedule(self, before: np.ndarray, after: np.ndarray) -> tuple[float, float, float, float]:
-        """Start times of the lift, swing and lower phases and the end of the ramps [s]."""
+    def plan(self, before: np.ndarray, after: np.ndarray) -> StepPlan:
+        """When each working leg's swing and lift ramps start in the step before -> after.
+
+        A step in which a planted leg swings (a drive, 1 <-> 2) is *lift first*: lift,
+        swing, lower, so that while the body moves only the legs down before and after are
+        on the ground (a planted leg that does not drive resists, paper (8)). A step in
+        which no planted leg swings moves the body nowhere, so it is *support first*: the
+        legs in the air swing and land, then the legs that go up lift, and a leg that
+        lifts and changes swing swings last; the feet down are always the stance before or
+        the stance after the step (the minimal model's support rule). Without it a side of
+        four working legs in three phase groups has no foot down in a step where it does
+        not drive, and no gait of a body with legs 1 and 3 broken stands (issue 12).
+        """
         cfg = self.config
         s0, l0 = self.targets(before)
         s1, l1 = self.targets(after)
-        t_lift = 0.0
-        t_swing = t_lift + (cfg.lift_time_s if np.any(l1 > l0) else 0.0)
-        t_lower = t_swing + (cfg.swing_time_s if np.any(s1 != s0) else 0.0)
-        return t_lift, t_swing, t_lower, t_lower + (cfg.lower_time_s if np.any(l1 < l0) else 0.0)
+        up0, up1, turns = l0 > 0, l1 > 0, s1 != s0
+        lifting, lowering = ~up0 & up1, up0 & ~up1
+        if np.any(~up0 & ~up1 & turns) or cfg.still_step_order == "lift_first":
+            t_swing = cfg.lift_time_s if lifting.any() else 0.0
+            t_lower = t_swing + (cfg.swing_time_s if turns.any() else 0.0)
+            end = t_lower + (cfg.lower_time_s if lowering.any() else 0.0)
+            swing_start = np.full(s0.size, t_swing)
+            lift_start = np.where(lifting, 0.0, t_lower)
+            return StepPlan(swing_start, lift_start, np.where(
+                lifting, cfg.lift_time_s, cfg.lower_time_s), end, support_first=False)
+        air_swing, late_swing = up0 & turns, ~up0 & up1 & turns
+        t_lower = cfg.swing_time_s if air_swing.any() else 0.0
+        t_lift = t_lower + (cfg.lower_time_s if lowering.any() else 0.0)
+        t_late = t_lift + (cfg.lift_time_s if lifting.any() else 0.0)
+        end = t_late + (cfg.swing_time_s if late_swing.any() else 0.0)
+        swing_start = np.where(late_swing, t_late, 0.0)
+        lift_start = np.where(lowering, t_lower, t_lift)
+        return StepPlan(swing_start, lift_start, np.where(
+            lowering, cfg.lower_time_s, cfg.lift_time_s), end, support_first=True)
 
     def control(self, before: np.ndarray, after: np.ndarray, n_steps: int) -> np.ndarray:
-        """``(n_steps, nu)`` setpoints of the step before -> after (see the module docstring)."""
-        cfg = self.config
+        """``(n_steps, nu)`` setpoints of the step before -> after (``plan``)."""
         s0, l0 = self.targets(before)
         s1, l1 = self.targets(after)
-        t_lift, t_swing, t_lower, _ = self.schedule(before, after)
+        plan = self.plan(before, after)
         times = np.arange(n_steps) * self.dt
-        lift_start = np.where(l1 > l0, t_lift, t_lower)
-        lift_time = np.where(l1 > l0, cfg.lift_time_s, cfg.lower_time_s)
         ctrl = np.zeros((n_steps, self.model.nu))
-        ctrl[:, self.ctrl_swing] = cosine_ramp(s0, s1, times, np.full(s0.size, t_swing),
-                                               cfg.swing_time_s)
-        ctrl[:, self.ctrl_lift] = cosine_ramp(l0, l1, times, lift_start, lift_time[None, :])
+        ctrl[:, self.ctrl_swing] = cosine_ramp(s0, s1, times, plan.swing_start,
+                                               self.config.swing_time_s)
+        ctrl[:, self.ctrl_lift] = cosine_ramp(l0, l1, times, plan.lift_start,
+                                              plan.lift_time[None, :])
         return ctrl
 
     # -- physics ------------------------------------------------------------------------
@@ -239,7 +277,7 @@ class TransitionSimulator:
         """
         cfg = self.config
         n = len(initial)
-        ramp_end = np.array([self.schedule(b, a)[3] for b, a in zip(before, after, strict=True)])
+        ramp_end = np.array([self.plan(b, a).end for b, a in zip(before, after, strict=True)])
         first = np.ceil((ramp_end + min(cfg.first_settle_s, cfg.settle_timeout_s)) / self.dt)
         first = first.astype(int) + 1
         total = np.ceil((ramp_end + cfg.settle_timeout_s) / self.dt).astype(int) + 1

@@ -4,6 +4,7 @@ cached steps against continuous simulation, and the physics backend in the exper
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 
@@ -18,7 +19,12 @@ from qdsega.sim.rollout import STATE_SPEC
 from qdsega.tasks.legged.config import N_LEGS, PRESETS, LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.physics import LeggedPhysics
 from qdsega.tasks.legged.reference import continuous_run, initial_stance, reached
-from qdsega.tasks.legged.simulator import BROKEN_RGBA, body_delta, torso_pose
+from qdsega.tasks.legged.simulator import (
+    BROKEN_RGBA,
+    TransitionSimulator,
+    body_delta,
+    torso_pose,
+)
 from qdsega.tasks.legged.support import (
     COM_OUTSIDE,
     NO_TUMBLE,
@@ -123,10 +129,10 @@ def test_step_sequence_lifts_before_swinging_and_lowers_after(intact: LeggedPhys
     before[0], after[0] = 2, 4  # leg 1 lifts (no swing)
     before[1], after[1] = 1, 2  # leg 2 drives on the ground
     before[2], after[2] = 4, 1  # leg 3 swings forward in the air and lands
-    t_lift, t_swing, t_lower, end = sim.schedule(before, after)
-    assert (t_lift, t_swing, t_lower, end) == pytest.approx(
-        (0.0, cfg.lift_time_s, cfg.lift_time_s + cfg.swing_time_s,
-         cfg.lift_time_s + cfg.swing_time_s + cfg.lower_time_s))
+    plan = sim.plan(before, after)
+    t_swing, t_lower, end = cfg.lift_time_s, cfg.lift_time_s + cfg.swing_time_s, plan.end
+    assert not plan.support_first
+    assert end == pytest.approx(cfg.lift_time_s + cfg.swing_time_s + cfg.lower_time_s)
     ctrl = sim.control(before, after, int(round(end / sim.dt)) + 2)
     lift1 = ctrl[:, intact.model.actuator("lift1").id]
     swing3 = ctrl[:, intact.model.actuator("swing3").id]
@@ -139,8 +145,39 @@ def test_step_sequence_lifts_before_swinging_and_lowers_after(intact: LeggedPhys
     # a phase no leg needs is skipped: a pure drive is a swing only
     drive = stance()
     drive[1] = 2
-    assert sim.schedule(stance(), drive) == pytest.approx((0.0, 0.0, cfg.swing_time_s,
-                                                           cfg.swing_time_s))
+    assert sim.plan(stance(), drive).end == pytest.approx(cfg.swing_time_s)
+
+
+def test_a_step_in_which_nothing_drives_lands_its_feet_before_others_lift(
+        intact: LeggedPhysics) -> None:
+    sim = intact.simulator
+    cfg = sim.config
+    before, after = stance(), stance()
+    before[0], after[0] = 2, 4  # leg 1 lifts (no swing)
+    before[2], after[2] = 4, 1  # leg 3 swings forward in the air and lands
+    before[4], after[4] = 1, 4  # leg 5 lifts and swings back in the air
+    plan = sim.plan(before, after)
+    assert plan.support_first
+    t_lower, t_lift = cfg.swing_time_s, cfg.swing_time_s + cfg.lower_time_s
+    t_late = t_lift + cfg.lift_time_s
+    assert plan.end == pytest.approx(t_late + cfg.swing_time_s)
+    ctrl = sim.control(before, after, int(round(plan.end / sim.dt)) + 2)
+
+    def at(name: str, t: float) -> float:
+        return float(ctrl[int(round(t / sim.dt)), intact.model.actuator(name).id])
+
+    # leg 3 has swung forward in the air and is down before leg 1 starts lifting
+    assert at("swing3", t_lower) == pytest.approx(sim.swing)
+    assert at("lift3", t_lift) == pytest.approx(0.0) and at("lift1", t_lift) == 0.0
+    assert at("lift1", t_late) == pytest.approx(sim.lift)
+    # leg 5 lifts with leg 1 and only then swings back
+    assert at("swing5", t_late) == pytest.approx(sim.swing)
+    assert at("lift5", t_late) == pytest.approx(sim.lift)
+    assert at("swing5", plan.end) == pytest.approx(-sim.swing)
+    # the old order, as a named choice: the same step lifts first
+    old = TransitionSimulator(intact.model, intact.legged, dataclasses.replace(
+        cfg, still_step_order="lift_first"), np.zeros(12, bool))
+    assert not old.plan(before, after).support_first
 
 
 def test_physics_failure_is_a_penalty_not_a_crash(intact: LeggedPhysics) -> None:
@@ -316,14 +353,20 @@ def test_reference_gait_walks_the_intact_body_near_the_minimal_optimum(
     assert abs(cont["poses"][-1, 0] - ref["poses"][-1, 0]) < 0.01 * ref["poses"][-1, 0]
 
 
-def test_broken_reference_says_how_it_was_obtained(broken: LeggedPhysics) -> None:
+def test_broken_reference_is_a_measured_gait_that_walks_continuously(
+        broken: LeggedPhysics) -> None:
     ref = broken.reference()
-    # every gait of the minimal optimal family falls in this model (module docstring)
-    assert ref["family_fallen"] == ref["family_size"] > 0 and ref["kind"] == "scaled"
-    intact = LeggedPhysics(CONFIG, evaluation_steps=STEPS).reference()
-    assert ref["distance_per_step"] == pytest.approx(
-        ref["minimal_distance_per_step"] * intact["distance_per_step"] /
-        intact["minimal_distance_per_step"])
+    # every gait of the minimal optimal family falls in this model (module docstring of
+    # ``search``); the search finds one that stands, below the minimal model's bound
+    assert ref["family_fallen"] == ref["family_size"] > 0
+    assert ref["kind"] == "measured" and ref["source"] == "search"
+    assert 0.0 < ref["distance_per_step"] < ref["minimal_distance_per_step"]
+    assert np.all(ref["targets"][:, [0, 2]] == broken.legged.initial_leg_state)
+    cont = continuous_run(broken, ref["targets"])
+    assert cont["stopped_at"] is None
+    assert cont["poses"][-1, 0] == pytest.approx(ref["poses"][-1, 0], abs=1e-12)
+    # and on cached steps it stands too
+    assert broken.chain(ref["targets"], initial_stance(broken))["stopped_at"] is None
 
 
 def test_step_result_does_not_depend_on_its_batch(intact: LeggedPhysics) -> None:
@@ -427,7 +470,7 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken
             not unseen_stop and abs(continuous - cached) <= 0.05 * abs(cached)))
     record = json.loads((full / "config.json").read_text())
     assert record["experiment_config"]["backend"] == "physics"
-    assert record["reference"]["broken"]["reference_gait"]["kind"] == "scaled"
+    assert record["reference"]["broken"]["reference_gait"]["kind"] == "measured"
     assert (full / "figures" / "tracks.png").exists()
     # --video: the generation before the failure (intact) and the last (legs 1, 3 red)
     from qdsega.sim.render import read_video

@@ -1,0 +1,193 @@
+"""A measured optimum for any body: periodic gaits searched for, then run in MuJoCo.
+
+The minimal model's optimal family (``gait.balanced_gaits``) puts each side's working legs
+in three phase groups round robin and lets the longer side's extra legs hold. In physics
+many of those gaits fall (legs 1, 3 broken: all of them): while the body moves, only the
+legs down before and after the step are on the ground (``simulator.plan``), so a side whose
+working legs split 2, 1, 1 over the groups stands on one foot in some step.
+
+The search widens the family. Every working leg gets a *role*:
+
+    0, 1, 2   the phase group of the cycle 1 -> 2 -> 4 -> 1 (drive, lift, return)
+    UP        lifted at the first step and kept up (3): out of the way
+    HOLD0/1   lifts and lowers in place (1 <-> 3), in either phase
+
+with the same number of cycling legs ``m`` on both sides and the same number of drivers on
+both sides in every step (paper (11), (13): no moment, straight ahead), so that every gait
+of the search attains the minimal model's bound ``2 m u c_u / 3`` (only 1 <-> 2 legs drive
+or resist, (7)-(8)). Groups may be empty: a step in which no leg drives moves the body
+nowhere and is run support first (``simulator.plan``), so a body whose sides cannot stand
+on their drivers in every step can drive in two steps of three and reposition in the
+third. Because all of them are equal in the minimal model, the candidates are ranked by a
+geometric screen of what physics checks (the support margin of the centre of mass in the
+feet that are down while the body moves, ``support_margins``), and the best ``n_physics``
+of them are run in MuJoCo: first on cached steps, then the standing ones as one continuous
+simulation. The reference is the one that walks farthest continuously without a tumble.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from qdsega.geometry import hull_margin
+from qdsega.tasks.legged.config import N_LEGS
+from qdsega.tasks.legged.gait import CYCLE, HOLD
+from qdsega.tasks.legged.task import LeggedTask, foot_positions
+
+UP, HOLD0, HOLD1 = 3, 4, 5  # roles 0-2 are the cycle's phase groups
+BROKEN = -1
+PERIOD = 6  # the cycle's 3 and the holders' 2
+
+
+def side_roles(n_legs: int, n_cycling: int) -> np.ndarray:
+    """Every role assignment ``(k, n_legs)`` of a side's legs with ``n_cycling`` of them in
+    the cycle (roles 0-2) and the others UP or holding."""
+    out = [roles for roles in itertools.product(range(6), repeat=n_legs)
+           if sum(r < UP for r in roles) == n_cycling]
+    return np.array(out, dtype=np.int64).reshape(-1, n_legs)
+
+
+def candidate_roles(task: LeggedTask, n_cycling: int | None = None) -> np.ndarray:
+    """Role rows ``(k, 12)`` (``BROKEN`` for broken legs): both sides with ``n_cycling``
+    legs in the cycle (default the shorter side's working legs) and equal drivers in every
+    phase group."""
+    working = [[leg for leg in range(N_LEGS) if task.side[leg] == s and not task.broken[leg]]
+               for s in (0, 1)]
+    m = min(len(w) for w in working) if n_cycling is None else n_cycling
+    if m == 0:
+        raise ValueError("a side has no working leg: the robot cannot stand")
+    sides = [side_roles(len(w), m) for w in working]
+    counts = [np.stack([(r == g).sum(axis=1) for g in range(3)], axis=1) for r in sides]
+    rows = []
+    for key in sorted({tuple(c) for c in counts[0]} & {tuple(c) for c in counts[1]}):
+        left = sides[0][np.all(counts[0] == key, axis=1)]
+        right = sides[1][np.all(counts[1] == key, axis=1)]
+        block = np.full((len(left) * len(right), N_LEGS), BROKEN, dtype=np.int64)
+        block[:, working[0]] = np.repeat(left, len(right), axis=0)
+        block[:, working[1]] = np.tile(right, (len(left), 1))
+        rows.append(block)
+    return np.concatenate(rows)
+
+
+def drive_steps(roles: np.ndarray) -> np.ndarray:
+    """How many of the cycle's three steps drive, for role rows ``(k, 12)``."""
+    roles = np.asarray(roles)
+    return sum(np.any(roles == g, axis=-1).astype(np.int64) for g in range(3))
+
+
+def gait_targets(roles: np.ndarray, initial: int, n_steps: int) -> np.ndarray:
+    """Desired leg states ``(..., n_steps, 12)`` (1-4) of role rows ``(..., 12)``."""
+    roles = np.asarray(roles)
+    t = np.arange(n_steps)[:, None]
+    r = roles[..., None, :]
+    cycle = np.array(CYCLE)[(t + np.clip(r, 0, 2)) % 3]
+    hold = np.array(HOLD)[(t + (r == HOLD1)) % 2]
+    out = np.where(r < UP, cycle, np.where(r == UP, 3, hold))
+    return np.where(r == BROKEN, initial, out).astype(np.int64)
+
+
+@njit(cache=True)
+def _margins(states, initial, hip_x, foot_y, swing, com_x, com_y):
+    n, n_steps, n_legs = states.shape
+    out = np.full(n, np.inf)
+    xs = np.empty(n_legs)
+    ys = np.empty(n_legs)
+    for i in range(n):
+        for t in range(n_steps):
+            before = initial if t == 0 else states[i, t - 1]
+            after = states[i, t]
+            drives = False
+            for leg in range(n_legs):
+                down = before[leg] <= 2 and after[leg] <= 2
+                if down and (before[leg] % 2) != (after[leg] % 2):
+                    drives = True
+            for end in range(2):
+                m = 0
+                for leg in range(n_legs):
+                    st = after[leg] if end == 1 else before[leg]
+                    if drives:
+                        on = before[leg] <= 2 and after[leg] <= 2
+                    else:
+                        on = st <= 2
+                    if on and st > 0:
+                        xs[m] = hip_x[leg] + (swing if st % 2 == 1 else -swing)
+                        ys[m] = foot_y[leg]
+                        m += 1
+                out[i] = min(out[i], hull_margin(xs[:m], ys[:m], com_x, com_y))
+    return out
+
+
+def support_margins(task: LeggedTask, targets: np.ndarray, *,
+                    com: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """The smallest support margin [m] of each gait ``(n, n_steps, 12)`` over its steps:
+    the distance of the centre of mass ``com`` (body frame) inside the polygon of the feet
+    that are down while its body moves (the legs down before and after a step in which a
+    planted leg swings, at both ends of the swing; the stances before and after any other
+    step), negative outside. Broken legs (``task.broken``) carry nothing."""
+    hip_x, foot_y, _ = foot_positions(task.config)
+    states = np.where(task.broken, 0, np.asarray(targets)).astype(np.int64)
+    initial = np.where(task.broken, 0, task.initial_state + 1).astype(np.int64)
+    return _margins(states, initial, hip_x, foot_y, task.config.swing, float(com[0]),
+                    float(com[1]))
+
+
+def search_reference(physics: Any, *, n_physics: int = 128, n_continuous: int = 16
+                     ) -> dict[str, Any]:
+    """The farthest periodic gait of the search that walks in physics (module docstring).
+
+    ``physics`` is a ``LeggedPhysics``. The ``n_physics`` candidates with the widest
+    support margin are chained on cached steps (their steps simulated as one batch); of
+    those that stand, the ``n_continuous`` that go farthest are run continuously. Returns
+    the best continuous one (``distance_per_step`` etc.), or ``None`` under ``targets``
+    when none stands, with the search's counts.
+    """
+    from qdsega.tasks.legged.reference import continuous_run, initial_stance, reached
+
+    n = physics.evaluation_steps
+    task = LeggedTask.minimal(physics.legged, physics.broken_legs, evaluation_steps=n)
+    initial = int(task.initial_state[0]) + 1
+    roles = candidate_roles(task)
+    period = gait_targets(roles, initial, PERIOD + 1)
+    com = physics.com_offset()
+    margins = support_margins(task, period, com=com)
+    drives = drive_steps(roles)
+    # a foot stroke a driving step at most, whatever the number of drivers (the minimal
+    # model's (12) is linear in them, physics is not): first the gaits that pass the
+    # screen and drive in the most steps, then the widest margin
+    order = np.lexsort((np.arange(len(roles)), -margins, -np.where(margins > 0, drives, -1)))
+    order = order[:n_physics]
+    chosen = [reached(physics, gait_targets(roles[i], initial, n)) for i in order]
+    start = initial_stance(physics)
+    pairs = []  # every distinct step of the chosen gaits, simulated as one batch
+    for legs in chosen:
+        before = np.vstack([start, legs[:PERIOD]])
+        pairs.extend(zip(before, legs[:PERIOD + 1], strict=True))
+    physics.steps(pairs)
+    cached = []
+    for k, legs in enumerate(chosen):
+        run = physics.chain(legs, start)
+        if run["stopped_at"] is None:
+            cached.append((float(run["poses"][-1, 0]), k))
+    cached.sort(key=lambda c: (-c[0], c[1]))
+    best = None
+    for _, k in cached[:n_continuous]:
+        run = continuous_run(physics, chosen[k])
+        if run["stopped_at"] is None and (best is None or run["poses"][-1, 0] >
+                                          best[1]["poses"][-1, 0]):
+            best = (k, run)
+    out: dict[str, Any] = {
+        "candidates": int(len(roles)), "run_in_physics": int(len(chosen)),
+        "stand_cached": len(cached), "run_continuously": min(len(cached), n_continuous),
+        "min_screen_margin": float(margins[order[-1]]) if len(order) else float("nan")}
+    if best is None:
+        return {**out, "targets": None}
+    k, run = best
+    end = run["poses"][-1]
+    return {**out, "targets": chosen[k], "roles": roles[order[k]].tolist(),
+            "screen_margin": float(margins[order[k]]), "poses": run["poses"],
+            "distance_per_step": float(end[0]) / n, "lateral_per_step": float(end[1]) / n,
+            "heading_deg": float(np.degrees(end[2]))}
