@@ -244,12 +244,13 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
     stand = sim.control(before[0], before[0], 500)[None]
     _, sensordata = rollout.rollout(sim.model, sim.batch.datas, initial[:8], stand, nstep=500,
                                     persistent_pool=True)
-    sim.tumble_step(sensordata[0])  # compiled
+    held_up = sim.held_up(stand[0])
+    sim.tumble_step(sensordata[0], held_up)  # compiled
     rows = 0
     start = time.perf_counter()
     for _ in range(20):
         for k in range(sensordata.shape[0]):
-            fall = sim.tumble_step(sensordata[k])  # stops at a tumble: count what it read
+            fall = sim.tumble_step(sensordata[k], held_up)  # stops at a tumble: count what it read
             rows += fall + 1 if fall >= 0 else sensordata.shape[1]
     per_step = (time.perf_counter() - start) / rows
     out["mujoco_timers"] = mujoco_timers(sim.model, initial[:32], np.stack([

@@ -135,6 +135,10 @@ class LeggedPhysicsConfig:
                                         "as saturated when a step fails")
     load_threshold_n: float = choice(0.5, "a foot is in the support polygon while its floor "
                                      "contacts carry >= 0.5 N (1.5 % of the 32.6 N weight)")
+    touch_clearance_m: float = choice(
+        0.002, "a foot held down whose centre is within 2 mm of its radius above the floor "
+        "rests on it and is in the polygon, loaded or not (a driving foot's force flickers "
+        "0-10 N from one step to the next; lifted, a foot is 39 mm clear)")
     support_margin: float = choice(0.0, "the COM may come as close as this to the polygon's "
                                    "edge [m]")
     tumble_persist_s: float = choice(

@@ -152,6 +152,8 @@ class TransitionSimulator:
         self.com_adr, self.torso_adr, self.up_adr = adr("com"), adr("torso_force"), adr("torso_up")
         self.torque_adr = np.array([adr(f"{kind}{leg}_torque") for leg in legs
                                     for kind in ("swing", "lift")])
+        # a foot whose centre is this low rests on the floor (its radius and a clearance)
+        self.touch_z = float(model.geom("foot1").size[0]) + config.touch_clearance_m
         self.torque_limit = np.array([model.actuator_forcerange[model.actuator(
             f"{kind}{leg}").id, 1] for leg in legs for kind in ("swing", "lift")])
 
@@ -218,22 +220,28 @@ class TransitionSimulator:
         return ctrl
 
     # -- physics ------------------------------------------------------------------------
-    def tumble_step(self, sensordata: np.ndarray) -> int:
+    def held_up(self, control: np.ndarray) -> np.ndarray:
+        """``(n_steps, n_working)``: whether each working foot is held up at each row of
+        ``control`` ``(n_steps, nu)``: its lift setpoint past half the lift."""
+        return np.ascontiguousarray(control[:, self.ctrl_lift] > 0.5 * self.lift)
+
+    def tumble_step(self, sensordata: np.ndarray, held_up: np.ndarray) -> int:
         """First row of ``sensordata`` at which the robot tumbles, or -1 (``support_check``)."""
-        return self.tumble(sensordata)[0]
+        return self.tumble(sensordata, held_up)[0]
 
-    def tumble(self, sensordata: np.ndarray) -> tuple[int, int]:
+    def tumble(self, sensordata: np.ndarray, held_up: np.ndarray) -> tuple[int, int]:
         """``(row, kind)`` of the first tumble in ``sensordata`` (``support_check``)."""
-        return self.tumble_scan(sensordata, 0, 0)[:2]
+        return self.tumble_scan(sensordata, held_up, 0, 0)[:2]
 
-    def tumble_scan(self, sensordata: np.ndarray, start: int, outside: int
-                    ) -> tuple[int, int, int]:
-        """``support_scan`` of the rows from ``start`` on: ``(row, kind, outside)``."""
+    def tumble_scan(self, sensordata: np.ndarray, held_up: np.ndarray, start: int,
+                    outside: int) -> tuple[int, int, int]:
+        """``support_scan`` of the rows from ``start`` on: ``(row, kind, outside)``;
+        ``held_up`` as ``held_up`` gives it, a row for each row of ``sensordata``."""
         cfg = self.config
         row, kind, outside = support_scan(
-            sensordata, start, outside, self.force_adr, self.pos_adr, self.com_adr,
-            self.torso_adr, self.up_adr, cfg.load_threshold_n, cfg.support_margin,
-            max(1, round(cfg.tumble_persist_s / self.dt)),
+            sensordata, held_up, start, outside, self.force_adr, self.pos_adr, self.com_adr,
+            self.torso_adr, self.up_adr, cfg.load_threshold_n, self.touch_z,
+            cfg.support_margin, max(1, round(cfg.tumble_persist_s / self.dt)),
             math.cos(math.radians(cfg.max_tilt_deg)))
         return int(row), int(kind), int(outside)
 
@@ -257,7 +265,7 @@ class TransitionSimulator:
             control[i, :, self.ctrl_lift] = lift[:, None]
         state, sensordata = self.batch.run(initial, control)
         # a stance that falls, or whose settling fails in physics, holds nothing
-        fell = np.array([self.tumble_step(sensordata[i]) >= 0 or
+        fell = np.array([self.tumble_step(sensordata[i], self.held_up(control[i])) >= 0 or
                          not healthy_rows(state[i], float(initial[i, 0])).all()
                          for i in range(len(leg_states))])
         return state[:, -1].copy(), fell
@@ -284,6 +292,7 @@ class TransitionSimulator:
         control = np.stack([self.control(b, a, int(total.max())) for b, a in
                             zip(before, after, strict=True)])
         goal = [self.joint_targets(a) for a in after]
+        held_up = [self.held_up(c) for c in control]
         t_start = [float(x[0]) for x in initial]
         tolerance = math.radians(cfg.tolerance_deg)
         seen = Progress(n)  # rows checked, first arrived and first unhealthy row
@@ -298,7 +307,8 @@ class TransitionSimulator:
                            self.qvel_col, cfg.velocity_tolerance, self.root_col,
                            cfg.body_speed_tolerance)
             if stop_at_tumble:
-                fall[i], kind[i], outside[i] = self.tumble_scan(sd, k0, int(outside[i]))
+                fall[i], kind[i], outside[i] = self.tumble_scan(sd, held_up[i], k0,
+                                                                int(outside[i]))
             return seen.done(i) or fall[i] >= 0
 
         runs = self.batch.staged(np.asarray(initial), control, first_steps=first,
@@ -311,7 +321,7 @@ class TransitionSimulator:
                 lambda row, sd=sd: saturated(sd[row], self.torque_adr, self.torque_limit,
                                              cfg.saturation_fraction))
             if not stop_at_tumble:
-                fall[i], kind[i] = self.tumble(sd)
+                fall[i], kind[i] = self.tumble(sd, held_up[i])
             tumbled = 0 <= fall[i] <= end or (fall[i] >= 0 and reason != LowerAgentReason.REACHED)
             if tumbled and stop_at_tumble and reason != LowerAgentReason.DIVERGED:
                 end, reason = int(fall[i]), LowerAgentReason.REACHED

@@ -1,19 +1,29 @@
 """Tumbling from the real physics: the support polygon rule, compiled (run every 4 ms).
 
-The support polygon is the convex hull of the feet whose floor contacts carry at least
-``load_threshold_n`` of normal force (MuJoCo touch sensors, which sum ``mj_contactForce``
-over a foot's contacts; a sphere foot on the flat floor touches it right below its
-centre), and the centre of mass is the whole robot's (subtree COM of the torso) projected
-on the floor. The robot tumbles when the COM is outside that polygon (``support_margin``)
-for ``tumble_persist_s`` net of the time it is back inside since (a leaky count: each
-physics step outside adds one, each inside takes one back, never below zero), when the
-torso tilts past ``max_tilt_deg``, or when the torso touches the floor.
+The support polygon is the convex hull of the feet on the floor that the lower agents hold
+down, and the centre of mass is the whole robot's (subtree COM of the torso) projected on
+the floor. A foot is *held down* while its lift setpoint is below half the lift (the
+simulator's ``held_up`` rows say which are not), and *on the floor* while its floor
+contacts carry at least ``load_threshold_n`` of normal force (MuJoCo touch sensors, which
+sum ``mj_contactForce`` over a foot's contacts; a sphere foot on the flat floor touches it
+right below its centre) or its centre is no higher than ``touch_z`` (resting on it). The
+robot tumbles when the COM is outside that polygon (``support_margin``) for
+``tumble_persist_s`` net of the time it is back inside since (a leaky count: each physics
+step outside adds one, each inside takes one back, never below zero), when a foot held up
+carries load (the body fell onto a lifted foot), when the torso tilts past
+``max_tilt_deg``, or when the torso touches the floor.
 
-Why a persistence time: a foot that carries 1-2 N flickers on and off by fractions of a
-millimetre while the body does not tilt at all (PROTOTYPE-NOTES), and a real fall lasts.
-Why leaky: with a count that any inside step restarts, learned gaits stood a third of a
-step's time on two feet with the COM outside, reset by a third foot tapping the floor
-(31-37 steps outside of ~100; the minimal model's optimal gaits at most 15, README).
+Why a persistence time: a foot's contact force flickers between 0 and 10 N from one 4 ms
+step to the next while the body does not move (stick and slip of a driving foot), and a
+real fall lasts. Why leaky: with a count that any inside step restarts, learned gaits stood
+a third of a step's time on two feet with the COM outside, reset by a third foot tapping
+the floor (31-37 steps outside of ~100; the minimal model's optimal gaits at most 15).
+Why the feet held up and the height (issue 12): with load alone, a foot that the body
+follows down as it lifts (the body rolling onto the lifted side) still counted as support,
+and a flickering driver took a good stance out of the polygon for 7-9 of 12 rows: whether
+a learned step fell then depended on where the previous step had left the robot (cached
+11 rows, continuous 12), and learning lived on that edge. A lifted foot that carries the
+body is a fall whatever the count.
 """
 
 from __future__ import annotations
@@ -24,27 +34,28 @@ from numba import njit
 from qdsega.geometry import inside_convex_hull
 
 #: which rule saw the tumble (``support_check``'s second answer)
-NO_TUMBLE, TORSO_CONTACT, TILT, COM_OUTSIDE = 0, 1, 2, 3
-TUMBLE_KINDS = ("none", "torso_contact", "tilt", "com_outside")
+NO_TUMBLE, TORSO_CONTACT, TILT, COM_OUTSIDE, LIFTED_FOOT = 0, 1, 2, 3, 4
+TUMBLE_KINDS = ("none", "torso_contact", "tilt", "com_outside", "lifted_foot")
 
 
 @njit(cache=True)
-def support_check(sensordata, force_adr, pos_adr, com_adr, torso_adr, up_adr, f_min, margin,
-                  persist, cos_tilt):
+def support_check(sensordata, held_up, force_adr, pos_adr, com_adr, torso_adr, up_adr, f_min,
+                  touch_z, margin, persist, cos_tilt):
     """First physics step (row of ``sensordata``) at which the robot tumbles and the rule
     that saw it: ``(row, kind)``, or ``(-1, NO_TUMBLE)``.
 
-    ``persist`` is in physics steps: the robot tumbles when its rows outside the polygon,
-    less its rows inside since, reach it.
+    ``held_up`` ``(rows, n_feet)``: whether each foot is held up at each row. ``persist``
+    is in physics steps: the robot tumbles when its rows outside the polygon, less its rows
+    inside since, reach it.
     """
-    row, kind, _ = support_scan(sensordata, 0, 0, force_adr, pos_adr, com_adr, torso_adr,
-                                up_adr, f_min, margin, persist, cos_tilt)
+    row, kind, _ = support_scan(sensordata, held_up, 0, 0, force_adr, pos_adr, com_adr,
+                                torso_adr, up_adr, f_min, touch_z, margin, persist, cos_tilt)
     return row, kind
 
 
 @njit(cache=True)
-def support_scan(sensordata, start, outside, force_adr, pos_adr, com_adr, torso_adr, up_adr,
-                 f_min, margin, persist, cos_tilt):
+def support_scan(sensordata, held_up, start, outside, force_adr, pos_adr, com_adr, torso_adr,
+                 up_adr, f_min, touch_z, margin, persist, cos_tilt):
     """``support_check`` on the rows from ``start`` on, with ``outside`` the leaky count the
     rows before left: ``(row, kind, outside)``, the count at the end when no tumble. Scanning
     a trajectory piece by piece, each piece with the count the last one returned, gives the
@@ -60,7 +71,11 @@ def support_scan(sensordata, start, outside, force_adr, pos_adr, com_adr, torso_
             return k, TILT, outside
         m = 0
         for f in range(n_feet):
-            if row[force_adr[f]] >= f_min:
+            loaded = row[force_adr[f]] >= f_min
+            if held_up[k, f]:
+                if loaded:
+                    return k, LIFTED_FOOT, outside
+            elif loaded or row[pos_adr[f] + 2] <= touch_z:
                 xs[m] = row[pos_adr[f]]
                 ys[m] = row[pos_adr[f] + 1]
                 m += 1

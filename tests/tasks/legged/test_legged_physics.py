@@ -27,6 +27,7 @@ from qdsega.tasks.legged.simulator import (
 )
 from qdsega.tasks.legged.support import (
     COM_OUTSIDE,
+    LIFTED_FOOT,
     NO_TUMBLE,
     TILT,
     TORSO_CONTACT,
@@ -221,8 +222,9 @@ def test_support_check_rules() -> None:
     rows, fa, pa, ca, ta, ua = _sensors(100, square, (0.0, 0.0))
     cos10 = math.cos(math.radians(10))
 
-    def check(r, persist=10):
-        return support_check(r, fa, pa, ca, ta, ua, 0.5, 0.0, persist, cos10)
+    def check(r, persist=10, held_up=None, touch_z=-1.0):
+        held = np.zeros((len(r), 12), bool) if held_up is None else held_up
+        return support_check(r, held, fa, pa, ca, ta, ua, 0.5, touch_z, 0.0, persist, cos10)
 
     assert check(rows) == (-1, NO_TUMBLE)  # inside a square of loaded feet: stands
     out = rows.copy()
@@ -243,6 +245,19 @@ def test_support_check_rules() -> None:
     tilt = rows.copy()
     tilt[30, ua + 2] = math.cos(math.radians(12))
     assert check(tilt) == (30, TILT)
+    # a light foot resting on the floor (its centre at most touch_z high) is support
+    assert check(light, touch_z=0.0) == (-1, NO_TUMBLE)
+    lifted_light = light.copy()
+    lifted_light[:, pa[:2] + 2] = 0.03  # ... a foot in the air is not
+    assert check(lifted_light, touch_z=0.0) == (9, COM_OUTSIDE)
+    # a foot the lower agents hold up is never support; loaded, the body has fallen onto it
+    held = np.zeros((100, 12), bool)
+    held[20:, 0] = True
+    assert check(rows, held_up=held) == (20, LIFTED_FOOT)
+    unloaded = rows.copy()
+    unloaded[20:, fa[0]] = 0.0
+    # three feet of the square, the centre on the diagonal: outside (margin 0)
+    assert check(unloaded, held_up=held, touch_z=0.0) == (29, COM_OUTSIDE)
     torso = rows.copy()
     torso[20, ta] = 1.0
     assert check(torso) == (20, TORSO_CONTACT)
@@ -533,13 +548,14 @@ def test_support_scan_in_pieces_is_one_scan() -> None:
     rows[:, pa] = np.array([0.1, -0.1, 0.1, -0.1])
     rows[:, pa + 1] = np.array([0.1, 0.1, -0.1, -0.1])
     rows[:, ca] = np.where(rng.random(60) < 0.6, 0.3, 0.0)  # the COM in and out
-    args = (fa, pa, ca, ta, ua, 0.5, 0.0, 5, math.cos(math.radians(10)))
-    whole = support_scan(rows, 0, 0, *args)
-    assert whole[:2] == support_check(rows, *args)
+    held = np.zeros((60, 4), bool)
+    args = (fa, pa, ca, ta, ua, 0.5, -1.0, 0.0, 5, math.cos(math.radians(10)))
+    whole = support_scan(rows, held, 0, 0, *args)
+    assert whole[:2] == support_check(rows, held, *args)
     assert whole[1] == COM_OUTSIDE
     k, outside = 0, 0
     for stop in (7, 13, 14, 30, 60):
-        row, kind, outside = support_scan(rows[:stop], k, outside, *args)
+        row, kind, outside = support_scan(rows[:stop], held, k, outside, *args)
         if row >= 0:
             break
         k = stop
