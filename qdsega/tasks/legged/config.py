@@ -144,8 +144,11 @@ class LeggedPhysicsConfig:
     tumble_persist_s: float = choice(
         0.05, "the COM outside the polygon this long (12 steps of 4 ms), net of the steps "
         "back inside since, is a tumble: a real fall lasts, a flickering light foot does not")
-    max_tilt_deg: float = choice(10.0, "a torso tilted past 10 deg has fallen (a lifted foot "
-                                 "would touch the floor at ~13 deg)")
+    max_tilt_deg: float = choice(
+        4.0, "a torso tilted past 4 deg has tipped over: of 395 random steps the 364 that "
+        "stand tilt < 4 deg (95 % < 1), those that fall 3-10; learned steps that tip 5.7-6.8 "
+        "deg and are caught by a foot stood or fell by where the last step left the robot "
+        "(issue 12; 10 deg before, where a lifted foot touches at ~13)")
     broken_fold_deg: float = choice(60.0, "a broken leg is folded up this far: out of the way")
     lower_agent_penalty: float = choice(-100.0, "a step the lower agents cannot finish ends "
                                         "the trial like a tumble")

@@ -560,3 +560,26 @@ def test_support_scan_in_pieces_is_one_scan() -> None:
             break
         k = stop
     assert (row, kind) == whole[:2]
+
+
+def test_a_learned_step_that_rolls_onto_its_lifted_feet_falls_from_either_start(
+        intact: LeggedPhysics) -> None:
+    """Issue 12: the third step of a greedy gait learned under the old rule (seed 20,
+    generation 10) rolls the body onto its lifted right feet (6.8 deg). Its verdict used to
+    hang on the start: 11 rows outside from a settled stance (stands), 12 from where the
+    step before left the robot (falls). It falls from both now."""
+    sim = intact.simulator
+    gait = np.array([[4, 4, 2, 3, 4, 1, 4, 2, 2, 4, 2, 3],
+                     [1, 3, 2, 3, 4, 2, 1, 3, 4, 4, 1, 4],
+                     [2, 4, 4, 4, 3, 4, 4, 2, 2, 4, 2, 4]])
+    state, before = intact.rest_state(stance()), stance()
+    for after in gait[:2]:
+        res = sim.simulate(state[None], before[None], after[None])[0]
+        assert not res.tumbled and res.reason == LowerAgentReason.REACHED
+        state, before = res.end_state, after
+    settled = intact.rest_state(before)
+    for start in (settled, state):
+        res = sim.simulate(start[None], before[None], gait[2][None])[0]
+        assert res.tumbled
+    assert intact.chain(gait, stance())["stopped_at"] == 3
+    assert continuous_run(intact, gait)["stopped_at"] == 3
