@@ -7,6 +7,7 @@ import csv
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -583,3 +584,28 @@ def test_a_learned_step_that_rolls_onto_its_lifted_feet_falls_from_either_start(
         assert res.tumbled
     assert intact.chain(gait, stance())["stopped_at"] == 3
     assert continuous_run(intact, gait)["stopped_at"] == 3
+
+
+def test_cached_and_continuous_agree_on_a_recorded_learned_gait(intact: LeggedPhysics
+                                                                ) -> None:
+    """Issue 12: a greedy gait that learning produced (``data/``, seed 20, generation 20)
+    walks as the cache says when run as one continuous simulation: no stop the cache did
+    not see, the distance within 5 %, and every step's verdict the same from its settled
+    stance and from where the step before ended."""
+    record = json.loads((Path(__file__).parent / "data" /
+                         "learned_gait_seed20_gen20.json").read_text())
+    legs = reached(intact, np.array(record["leg_states"]))
+    cached = intact.chain(legs, initial_stance(intact))
+    run = continuous_run(intact, legs, keep_states=False)
+    assert cached["stopped_at"] is None and run["stopped_at"] is None
+    assert cached["poses"][-1, 0] / STEPS == pytest.approx(record["cached_distance_per_step"],
+                                                           abs=1e-9)
+    assert abs(run["poses"][-1, 0] - cached["poses"][-1, 0]) <= 0.05 * cached["poses"][-1, 0]
+    sim = intact.simulator
+    state, before = intact.rest_state(stance()), stance()
+    for after in legs:
+        settled = intact.rest_state(before)
+        from_rest, from_last = sim.simulate(np.stack([settled, state]), np.stack([before] * 2),
+                                            np.stack([after] * 2))
+        assert from_rest.tumbled == from_last.tumbled == False  # noqa: E712
+        state, before = from_last.end_state, after
