@@ -59,7 +59,8 @@ def recorded_episodes(runs: list[Path]) -> list[dict[str, Any]]:
 
 def tumble_rules(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Where the minimal rule (the polygon once, after the step, of the feet down then) and
-    the physics rule (every 4 ms, loaded feet, with persistence) disagree, and why."""
+    the physics rule (every 4 ms, the feet held down on the floor, with persistence; a
+    lifted foot that carries load; the tilt) disagree, and why."""
     why: dict[str, int] = {}
     for r in rows:
         if r["minimal_tumbled"] == r["physics_tumbled"]:
@@ -70,12 +71,14 @@ def tumble_rules(rows: list[dict[str, Any]]) -> dict[str, Any]:
             key = "minimal only: the polygon after the step misses the centre, physics holds"
         elif r["physics_fall_kind"] in ("torso_contact", "tilt"):
             key = f"physics only: the body fell ({r['physics_fall_kind']})"
+        elif r["physics_fall_kind"] == "lifted_foot":
+            key = "physics only: the body fell onto a lifted foot"
         elif r["physics_stance_fell"]:
             key = "physics only: the start stance does not stand"
         elif np.any((b <= 2) != (a <= 2)):
             key = "physics only: feet lifting or landing are in the air during the swing"
         else:
-            key = "physics only: centre outside the loaded feet with every foot down"
+            key = "physics only: centre outside the feet on the floor with every foot down"
         why[key] = why.get(key, 0) + 1
     return {"n": len(rows), "disagree": sum(why.values()), "why": why}
 

@@ -121,6 +121,8 @@ def plot_distance(
     _plot_runs(ax, runs, "distance_per_step", mean)
     rows = next(iter(runs.values()))
     label = "optimum of the body"
+    if any(r.get("reference_kind") == "scaled" for r in rows):  # runs before 2026-12-17
+        label += " (after the failure: minimal bound x intact physics efficiency)"
     ax.plot(column(rows, "generation"), column(rows, "optimal_distance_per_step"), "--",
             color="tab:red", lw=1.2, label=label)
     ax.axvline(change_after + 0.5, color="0.4", ls=":", lw=1.0, label="legs break")

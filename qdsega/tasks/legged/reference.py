@@ -31,14 +31,15 @@ def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
 
     Two sources: the minimal model's balanced optimal family (``gait.balanced_gaits``)
     chained on cached steps from the initial stance, and the wider search of periodic gaits
-    (``search.search_reference``). The standing ones are run continuously; the reference
-    is the one that goes farthest there without a tumble or a lower-agent failure, and says
+    (``search.search_reference``). The farthest standing ones (the family's 4, the
+    search's 16) are run continuously; the reference is the one that goes farthest there
+    without a tumble or a lower-agent failure, and says
     where it came from (``source``). The minimal model's bound for this body stays beside
     it (``minimal_distance_per_step``, an upper bound: the minimal model's step grows with
     the number of drivers, a foot's stroke does not).
 
     Raises:
-        RuntimeError: no gait found stands in physics.
+        ValueError: no gait found stands in physics (the command line says so in a line).
     """
     from qdsega.tasks.legged.gait import balanced_gaits
     from qdsega.tasks.legged.search import search_reference
@@ -71,8 +72,9 @@ def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
                                           best[1]["poses"][-1, 0]):
         best, source = (search["targets"], {"poses": search["poses"]}), "search"
     if best is None:
-        raise RuntimeError(f"no gait found stands in physics with legs "
-                           f"{list(physics.broken_legs) or 'none'} broken")
+        raise ValueError(f"no gait found stands in physics with legs "
+                         f"{', '.join(map(str, physics.broken_legs)) or 'none'} broken: this "
+                         f"body has no physics reference")
     end = best[1]["poses"][-1]
     ref.update(source=source, targets=best[0], poses=best[1]["poses"],
                distance_per_step=float(end[0]) / n, lateral_per_step=float(end[1]) / n,

@@ -58,8 +58,10 @@ def candidate_roles(task: LeggedTask, n_cycling: int | None = None) -> np.ndarra
     working = [[leg for leg in range(N_LEGS) if task.side[leg] == s and not task.broken[leg]]
                for s in (0, 1)]
     m = min(len(w) for w in working) if n_cycling is None else n_cycling
-    if m == 0:
+    if min(len(w) for w in working) == 0:
         raise ValueError("a side has no working leg: the robot cannot stand")
+    if not 1 <= m <= min(len(w) for w in working):
+        raise ValueError(f"n_cycling must be 1 to {min(len(w) for w in working)}, got {m}")
     sides = [side_roles(len(w), m) for w in working]
     counts = [np.stack([(r == g).sum(axis=1) for g in range(3)], axis=1) for r in sides]
     rows = []
@@ -139,9 +141,10 @@ def search_reference(physics: Any, *, n_physics: int = 128, n_continuous: int = 
                      ) -> dict[str, Any]:
     """The farthest periodic gait of the search that walks in physics (module docstring).
 
-    ``physics`` is a ``LeggedPhysics``. The ``n_physics`` candidates with the widest
-    support margin are chained on cached steps (their steps simulated as one batch); of
-    those that stand, the ``n_continuous`` that go farthest are run continuously. Returns
+    ``physics`` is a ``LeggedPhysics``. The first ``n_physics`` candidates in the screen's
+    order (a positive support margin and the most steps that drive first, then the widest
+    margin) are chained on cached steps (their steps simulated as one batch); of those that
+    stand, the ``n_continuous`` that go farthest are run continuously. Returns
     the best continuous one (``distance_per_step`` etc.), or ``None`` under ``targets``
     when none stands, with the search's counts.
     """

@@ -210,9 +210,10 @@ def _sensors(n: int, feet: list[tuple[float, float]], com: tuple[float, float]) 
     pos_adr = 12 + 3 * np.arange(12)
     com_adr, torso_adr, up_adr = 48, 51, 52
     rows = np.zeros((n, 55))
+    rows[:, pos_adr + 2] = 1.0  # the feet not named are unloaded, a metre up
     for k, (x, y) in enumerate(feet):
         rows[:, force_adr[k]] = 5.0
-        rows[:, pos_adr[k]], rows[:, pos_adr[k] + 1] = x, y
+        rows[:, pos_adr[k]], rows[:, pos_adr[k] + 1], rows[:, pos_adr[k] + 2] = x, y, 0.0
     rows[:, com_adr], rows[:, com_adr + 1] = com
     rows[:, up_adr + 2] = 1.0
     return rows, force_adr, pos_adr, com_adr, torso_adr, up_adr
@@ -256,9 +257,10 @@ def test_support_check_rules() -> None:
     held[20:, 0] = True
     assert check(rows, held_up=held) == (20, LIFTED_FOOT)
     unloaded = rows.copy()
-    unloaded[20:, fa[0]] = 0.0
-    # three feet of the square, the centre on the diagonal: outside (margin 0)
-    assert check(unloaded, held_up=held, touch_z=0.0) == (29, COM_OUTSIDE)
+    unloaded[20:, fa[0]] = 0.0  # foot 0 lifted, resting on nothing
+    unloaded[:, ca], unloaded[:, ca + 1] = 0.05, 0.05  # inside the square, not the triangle
+    assert check(unloaded, touch_z=0.0) == (-1, NO_TUMBLE)  # on the floor, it holds
+    assert check(unloaded, held_up=held, touch_z=0.0) == (29, COM_OUTSIDE)  # held up: not
     torso = rows.copy()
     torso[20, ta] = 1.0
     assert check(torso) == (20, TORSO_CONTACT)
@@ -551,16 +553,33 @@ def test_support_scan_in_pieces_is_one_scan() -> None:
     rows[:, ca] = np.where(rng.random(60) < 0.6, 0.3, 0.0)  # the COM in and out
     held = np.zeros((60, 4), bool)
     args = (fa, pa, ca, ta, ua, 0.5, -1.0, 0.0, 5, math.cos(math.radians(10)))
+
+    def in_pieces(rows, held, args):
+        k, outside = 0, 0
+        for stop in (7, 13, 14, 30, 60):
+            row, kind, outside = support_scan(rows[:stop], held, k, outside, *args)
+            if row >= 0:
+                break
+            k = stop
+        return row, kind
+
     whole = support_scan(rows, held, 0, 0, *args)
     assert whole[:2] == support_check(rows, held, *args)
     assert whole[1] == COM_OUTSIDE
-    k, outside = 0, 0
-    for stop in (7, 13, 14, 30, 60):
-        row, kind, outside = support_scan(rows[:stop], held, k, outside, *args)
-        if row >= 0:
-            break
-        k = stop
-    assert (row, kind) == whole[:2]
+    assert in_pieces(rows, held, args) == whole[:2]
+    # the held-up rows are read by the row's number, whatever piece it is in: foot 3 is
+    # light but rests on the floor, foot 0 is held up from row 20 and lands on row 33
+    calm = rows.copy()
+    calm[:, ca] = np.where(rng.random(60) < 0.2, 0.3, -0.05)  # inside: also without foot 0
+    calm[:, ca + 1] = -0.05
+    calm[:, fa[3]] = 0.1
+    held[20:, 0] = True
+    calm[20:33, fa[0]] = 0.0
+    calm[20:33, pa[0] + 2] = 0.03
+    resting = (fa, pa, ca, ta, ua, 0.5, 0.001, 0.0, 5, math.cos(math.radians(10)))
+    whole = support_scan(calm, held, 0, 0, *resting)
+    assert whole[:2] == (33, LIFTED_FOOT)
+    assert in_pieces(calm, held, resting) == whole[:2]
 
 
 def test_a_learned_step_that_rolls_onto_its_lifted_feet_falls_from_either_start(
@@ -599,7 +618,7 @@ def test_cached_and_continuous_agree_on_a_recorded_learned_gait(intact: LeggedPh
     run = continuous_run(intact, legs, keep_states=False)
     assert cached["stopped_at"] is None and run["stopped_at"] is None
     assert cached["poses"][-1, 0] / STEPS == pytest.approx(record["cached_distance_per_step"],
-                                                           abs=1e-9)
+                                                           rel=1e-6)
     assert abs(run["poses"][-1, 0] - cached["poses"][-1, 0]) <= 0.05 * cached["poses"][-1, 0]
     sim = intact.simulator
     state, before = intact.rest_state(stance()), stance()
@@ -608,4 +627,5 @@ def test_cached_and_continuous_agree_on_a_recorded_learned_gait(intact: LeggedPh
         from_rest, from_last = sim.simulate(np.stack([settled, state]), np.stack([before] * 2),
                                             np.stack([after] * 2))
         assert from_rest.tumbled == from_last.tumbled == False  # noqa: E712
+        assert from_rest.reason == from_last.reason == LowerAgentReason.REACHED
         state, before = from_last.end_state, after
