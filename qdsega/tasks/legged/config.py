@@ -149,6 +149,14 @@ class LeggedPhysicsConfig:
         "stand tilt < 4 deg (95 % < 1), those that fall 3-10; learned steps that tip 5.7-6.8 "
         "deg and are caught by a foot stood or fell by where the last step left the robot "
         "(issue 12; 10 deg before, where a lifted foot touches at ~13)")
+    cached_tumble_persist_s: float = choice(
+        0.024, "a cached step (what learning meets) tumbles sooner than a continuous run: 6 "
+        "steps of 4 ms, so that one whose count from a settled stance passes stays within the "
+        "12 from where a previous step left the robot (learned gaits: the start moves the "
+        "count by up to 6 steps, 4 in 99 %; issue 12)")
+    cached_max_tilt_deg: float = choice(
+        2.5, "... and tilts less: the start moves a step's tilt by 0.2 deg at most (learned "
+        "gaits), a cached step that tips 2.5 deg is a tumble, a continuous one at 4")
     broken_fold_deg: float = choice(60.0, "a broken leg is folded up this far: out of the way")
     lower_agent_penalty: float = choice(-100.0, "a step the lower agents cannot finish ends "
                                         "the trial like a tumble")

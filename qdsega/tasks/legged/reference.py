@@ -104,7 +104,7 @@ def continuous_run(physics: LeggedPhysics, leg_states: np.ndarray, *,
     stopped = None
     for k, after in enumerate(legs):
         res = sim.simulate(state[None], before[None], after[None], keep_states=keep_states,
-                           stop_at_tumble=stop_at_tumble)[0]
+                           stop_at_tumble=stop_at_tumble, rule="continuous")[0]
         state = res.end_state
         poses.append(np.array(body_delta(origin, torso_pose(state, sim.root_qpos))))
         if keep_states:

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import mujoco
 import numpy as np
@@ -41,6 +41,8 @@ from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.support import support_scan
 
 BROKEN_RGBA = (0.85, 0.15, 0.15, 1.0)
+#: which tumble rule judges a step: a cached step's (stricter) or a continuous run's
+Rule = Literal["cached", "continuous"]
 
 
 def scene(broken_legs: tuple[int, ...], physics: LeggedPhysicsConfig):
@@ -225,24 +227,28 @@ class TransitionSimulator:
         ``control`` ``(n_steps, nu)``: its lift setpoint past half the lift."""
         return np.ascontiguousarray(control[:, self.ctrl_lift] > 0.5 * self.lift)
 
-    def tumble_step(self, sensordata: np.ndarray, held_up: np.ndarray) -> int:
+    def tumble_step(self, sensordata: np.ndarray, held_up: np.ndarray,
+                    rule: Rule = "cached") -> int:
         """First row of ``sensordata`` at which the robot tumbles, or -1 (``support_check``)."""
-        return self.tumble(sensordata, held_up)[0]
+        return self.tumble(sensordata, held_up, rule)[0]
 
-    def tumble(self, sensordata: np.ndarray, held_up: np.ndarray) -> tuple[int, int]:
+    def tumble(self, sensordata: np.ndarray, held_up: np.ndarray, rule: Rule = "cached"
+               ) -> tuple[int, int]:
         """``(row, kind)`` of the first tumble in ``sensordata`` (``support_check``)."""
-        return self.tumble_scan(sensordata, held_up, 0, 0)[:2]
+        return self.tumble_scan(sensordata, held_up, 0, 0, rule)[:2]
 
     def tumble_scan(self, sensordata: np.ndarray, held_up: np.ndarray, start: int,
-                    outside: int) -> tuple[int, int, int]:
+                    outside: int, rule: Rule = "cached") -> tuple[int, int, int]:
         """``support_scan`` of the rows from ``start`` on: ``(row, kind, outside)``;
-        ``held_up`` as ``held_up`` gives it, a row for each row of ``sensordata``."""
+        ``held_up`` as ``held_up`` gives it, a row for each row of ``sensordata``. ``rule``:
+        the cached steps' (``cached_*`` of the config: stricter) or a continuous run's."""
         cfg = self.config
+        persist, tilt = ((cfg.cached_tumble_persist_s, cfg.cached_max_tilt_deg)
+                         if rule == "cached" else (cfg.tumble_persist_s, cfg.max_tilt_deg))
         row, kind, outside = support_scan(
             sensordata, held_up, start, outside, self.force_adr, self.pos_adr, self.com_adr,
             self.torso_adr, self.up_adr, cfg.load_threshold_n, self.touch_z,
-            cfg.support_margin, max(1, round(cfg.tumble_persist_s / self.dt)),
-            math.cos(math.radians(cfg.max_tilt_deg)))
+            cfg.support_margin, max(1, round(persist / self.dt)), math.cos(math.radians(tilt)))
         return int(row), int(kind), int(outside)
 
     def stance(self, leg_states: np.ndarray) -> np.ndarray:
@@ -271,7 +277,8 @@ class TransitionSimulator:
         return state[:, -1].copy(), fell
 
     def simulate(self, initial: np.ndarray, before: np.ndarray, after: np.ndarray, *,
-                 keep_states: bool = False, stop_at_tumble: bool = True) -> list[Transition]:
+                 keep_states: bool = False, stop_at_tumble: bool = True,
+                 rule: Rule = "cached") -> list[Transition]:
         """Simulate the steps ``before[i] -> after[i]`` (leg states 1-4) from ``initial[i]``,
         each alone until its verdict is known (``BatchRollout.staged``): its result does not
         depend on the batch it is in.
@@ -308,7 +315,7 @@ class TransitionSimulator:
                            cfg.body_speed_tolerance)
             if stop_at_tumble:
                 fall[i], kind[i], outside[i] = self.tumble_scan(sd, held_up[i], k0,
-                                                                int(outside[i]))
+                                                                int(outside[i]), rule)
             return seen.done(i) or fall[i] >= 0
 
         runs = self.batch.staged(np.asarray(initial), control, first_steps=first,
@@ -321,7 +328,7 @@ class TransitionSimulator:
                 lambda row, sd=sd: saturated(sd[row], self.torque_adr, self.torque_limit,
                                              cfg.saturation_fraction))
             if not stop_at_tumble:
-                fall[i], kind[i] = self.tumble(sd, held_up[i])
+                fall[i], kind[i] = self.tumble(sd, held_up[i], rule)
             tumbled = 0 <= fall[i] <= end or (fall[i] >= 0 and reason != LowerAgentReason.REACHED)
             if tumbled and stop_at_tumble and reason != LowerAgentReason.DIVERGED:
                 end, reason = int(fall[i]), LowerAgentReason.REACHED

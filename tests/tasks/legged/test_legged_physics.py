@@ -629,3 +629,28 @@ def test_cached_and_continuous_agree_on_a_recorded_learned_gait(intact: LeggedPh
         assert from_rest.tumbled == from_last.tumbled == False  # noqa: E712
         assert from_rest.reason == from_last.reason == LowerAgentReason.REACHED
         state, before = from_last.end_state, after
+
+
+def test_a_step_whose_verdict_depends_on_its_start_is_cached_as_the_worse(
+        intact: LeggedPhysics) -> None:
+    """Issue 12: step 6 of a greedy gait learned under the rule before the hysteresis (seed
+    1, generation 10) counts 8 physics steps outside its polygon from a settled stance and
+    13 from where step 5 left the robot, tipping 2.8-2.9 deg: under a continuous run's rule
+    (12 steps, 4 deg) it stands from the first start and falls from the second. The cached
+    step, the one learning meets, is judged by the stricter rule and falls: the worse of
+    the two."""
+    sim = intact.simulator
+    gait = np.array([[2, 2, 3, 2, 2, 3, 4, 1, 4, 2, 4, 4], [2, 3, 2, 4, 3, 1, 4, 1, 3, 3, 1, 2],
+                     [2, 1, 2, 2, 1, 2, 1, 3, 4, 2, 2, 3], [4, 2, 4, 4, 2, 2, 2, 1, 1, 2, 2, 3],
+                     [4, 2, 1, 4, 4, 2, 4, 2, 2, 2, 3, 2], [2, 3, 2, 4, 3, 1, 4, 1, 3, 3, 1, 2]])
+    state, before = intact.rest_state(stance()), stance()
+    for after in gait[:5]:
+        res = sim.simulate(state[None], before[None], after[None], rule="continuous")[0]
+        assert not res.tumbled
+        state, before = res.end_state, after
+    settled = intact.rest_state(before)
+    both = (np.stack([settled, state]), np.stack([before] * 2), np.stack([gait[5]] * 2))
+    from_rest, from_last = sim.simulate(*both, rule="continuous")
+    assert not from_rest.tumbled and from_last.tumbled
+    assert all(r.tumbled for r in sim.simulate(*both, rule="cached"))
+    assert intact.chain(gait, stance())["stopped_at"] is not None
