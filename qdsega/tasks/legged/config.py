@@ -136,9 +136,11 @@ class LeggedPhysicsConfig:
     load_threshold_n: float = choice(0.5, "a foot is in the support polygon while its floor "
                                      "contacts carry >= 0.5 N (1.5 % of the 32.6 N weight)")
     touch_clearance_m: float = choice(
-        0.002, "a foot held down whose centre is within 2 mm of its radius above the floor "
-        "rests on it and is in the polygon, loaded or not (a driving foot's force flickers "
-        "0-10 N from one step to the next; lifted, a foot is 39 mm clear)")
+        0.006, "a foot held down whose centre is within 6 mm of its radius above the floor "
+        "is in the polygon, loaded or not: the body reaches it before it tilts 2.5 deg (0.15 m "
+        "x tan 2.5 deg = 6.5 mm); a driving foot's force flickers 0-10 N from one step to the "
+        "next, and after a walk lift errors of up to 1.5 deg leave held-down feet a few mm up "
+        "(2 mm: a learned step's verdict hung on that, issue 12); lifted, a foot is 39 mm clear")
     support_margin: float = choice(0.0, "the COM may come as close as this to the polygon's "
                                    "edge [m]")
     tumble_persist_s: float = choice(

@@ -631,14 +631,17 @@ def test_cached_and_continuous_agree_on_a_recorded_learned_gait(intact: LeggedPh
         state, before = from_last.end_state, after
 
 
-def test_a_step_whose_verdict_depends_on_its_start_is_cached_as_the_worse(
-        intact: LeggedPhysics) -> None:
+def test_a_step_whose_verdict_depends_on_its_start_is_cached_as_the_worse() -> None:
     """Issue 12: step 6 of a greedy gait learned under the rule before the hysteresis (seed
-    1, generation 10) counts 8 physics steps outside its polygon from a settled stance and
-    13 from where step 5 left the robot, tipping 2.8-2.9 deg: under a continuous run's rule
-    (12 steps, 4 deg) it stands from the first start and falls from the second. The cached
-    step, the one learning meets, is judged by the stricter rule and falls: the worse of
-    the two."""
+    1, generation 10), with feet on the floor read as within 2 mm (the clearance then):
+    it counts 8 physics steps outside its polygon from a settled stance and 13 from where
+    step 5 left the robot, tipping 2.8-2.9 deg. Under a continuous run's rule (12 steps, 4
+    deg) it stands from the first start and falls from the second; the cached step, the
+    one learning meets, is judged by the stricter rule and falls: the worse of the two.
+    (With today's 6 mm it stands from both starts in a continuous run.)"""
+    intact = LeggedPhysics(CONFIG, (), dataclasses.replace(LeggedPhysicsConfig(),
+                                                           touch_clearance_m=0.002),
+                           evaluation_steps=STEPS)
     sim = intact.simulator
     gait = np.array([[2, 2, 3, 2, 2, 3, 4, 1, 4, 2, 4, 4], [2, 3, 2, 4, 3, 1, 4, 1, 3, 3, 1, 2],
                      [2, 1, 2, 2, 1, 2, 1, 3, 4, 2, 2, 3], [4, 2, 4, 4, 2, 2, 2, 1, 1, 2, 2, 3],
