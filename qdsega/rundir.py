@@ -20,6 +20,8 @@ CONFIG = "config.json"
 SUMMARY = "summary.json"
 LOCK = "run.lock"
 EPISODES = "episodes"
+#: a key of a task's metrics (never a column): keep this generation's greedy behaviour
+RECORD_EPISODE = "record_episode"
 #: what a run directory may hold and still count as empty: the lock, and a config.json that
 #: a process killed at its very start was writing
 _NOT_A_RUN_YET = {LOCK, CONFIG + ".tmp"}

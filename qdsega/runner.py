@@ -9,7 +9,9 @@ A run directory holds (see ``README.md``):
   and ends with exactly the files of an uninterrupted run (``wall_s`` aside);
 * ``checkpoint-genNNN.npz`` the same, kept after generation NNN (``keep_state_at``: the
   change of an environment-change run, from which a run of another change can start);
-* ``episodes/genNNN.json`` the greedy behaviour at the recorded generations;
+* ``episodes/genNNN.json`` the greedy behaviour at the recorded generations, and at any
+  other whose metrics ask for it (``RECORD_EPISODE``: e.g. a physics generation whose
+  continuous run disagrees with the cache, so that it can be looked at later);
 * ``run.lock``      the lock (``fcntl.flock``, exclusive) of the process running in the
   directory, so two processes cannot share a run; it holds that process's id;
 * ``summary.json``  written last, after the figures: its presence marks a finished run.
@@ -44,6 +46,7 @@ from qdsega.rundir import (
     CONFIG,
     EPISODES,
     METRICS,
+    RECORD_EPISODE,
     SUMMARY,
     RunDirError,
     RunLock,
@@ -296,12 +299,14 @@ class Run:
         extras = task.metrics(gen.subset, gen.q, gen.stats, rng)
         if self.on_generation is not None:
             extras.update(self.on_generation(g, task, gen))
-        if g in self.record_at:
+        # a task may ask for this generation's greedy behaviour to be kept (no column)
+        also = bool(extras.pop(RECORD_EPISODE, False))
+        if g in self.record_at or also:
             write_json(self.out / EPISODES / f"gen{g:03d}.json",
                        {"generation": g, "phase": self.phase_for(g),
                         **task.record(gen.subset, gen.q)})
             save_policy(policy_path(self.out, g), gen.subset, gen.q)
-            if self.on_record is not None:
+            if self.on_record is not None and g in self.record_at:
                 self.on_record(g, task, gen.subset, gen.q)
         if self.ga.evolve:
             population = reproduce(population,

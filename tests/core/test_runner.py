@@ -120,3 +120,26 @@ def test_an_empty_out_is_refused():
     with pytest.raises(argparse.ArgumentTypeError, match="empty"):
         cli.out_dir("")
     assert str(cli.out_dir("runs/a")) == "runs/a"
+
+
+def test_a_generation_whose_metrics_ask_for_it_keeps_its_episode_and_no_column(
+        tmp_path, monkeypatch):
+    """``RECORD_EPISODE`` in a task's metrics (a physics generation whose continuous run
+    disagrees with its cache) keeps that generation's greedy behaviour under ``episodes/``
+    beside the scheduled ones, and is not a column of ``metrics.csv``."""
+    from experiments import legged_leg_failure as legged_exp
+    from qdsega.io import read_csv
+    from qdsega.tasks.legged.task import LeggedTask
+
+    original = LeggedTask.metrics
+
+    def asking(self, *args, **kwargs):
+        return {**original(self, *args, **kwargs), rundir.RECORD_EPISODE: True}
+
+    monkeypatch.setattr(LeggedTask, "metrics", asking)
+    out = tmp_path / "run"
+    assert legged_exp.main(["--trials", "20", "--generations-before", "3",
+                            "--generations-after", "1", "--out", str(out), "--quiet"]) == 0
+    kept = sorted(p.name for p in (out / rundir.EPISODES).glob("gen*.json"))
+    assert kept == [f"gen{g:03d}.json" for g in (1, 2, 3, 4)]
+    assert rundir.RECORD_EPISODE not in read_csv(out / rundir.METRICS)[0]

@@ -28,6 +28,7 @@ from qdsega.layered import (
     LowerAgentReason,
     Outcome,
 )
+from qdsega.rundir import RECORD_EPISODE
 from qdsega.sim.cache import TransitionCache, transition_key
 from qdsega.sim.models import compile_mjcf
 from qdsega.sim.rollout import STATE_SPEC
@@ -253,16 +254,18 @@ class LeggedPhysics:
         end = run["poses"][-1]
         distance, stopped = float(end[0]) / self.evaluation_steps, run["stopped_at"] is not None
         cached_distance = common["distance_per_step"]
+        # the cache's word on this gait holds in continuous simulation: no stop the cache
+        # did not see, and the distance within 5 % of the cached one
+        agrees = (not (stopped and not common["greedy_tumbled"])
+                  and abs(distance - cached_distance) <= 0.05 * abs(cached_distance))
         return {
             "distance_per_step": distance,
             "lateral_per_step": float(end[1]) / self.evaluation_steps,
             "heading_deg": wrapped_deg(float(end[2])),
             "greedy_tumbled": int(stopped),
             "continuous_stopped_at": int(run["stopped_at"] or 0),
-            # the cache's word on this gait holds in continuous simulation: no stop the
-            # cache did not see, and the distance within 5 % of the cached one
-            "cache_agrees": int(not (stopped and not common["greedy_tumbled"])
-                                and abs(distance - cached_distance) <= 0.05 * abs(cached_distance)),
+            "cache_agrees": int(agrees),
+            RECORD_EPISODE: not agrees,  # keep the gait that disagrees, to look at later
             **{f"cached_{k}": common[k] for k in ("distance_per_step", "lateral_per_step",
                                                  "heading_deg", "greedy_tumbled")},
             "cached_steps": self.cache.n, "mj_steps": self.simulator.batch.mj_steps,
