@@ -152,13 +152,14 @@ class LeggedPhysics:
                 todo[key] = (b, a)
         if todo:
             self.rest([b for b, _ in todo.values()])
-            # a list, in the order asked: the cache's rows must not follow the hash seed
-            fallen = [k for k, (b, _) in todo.items() if self.stances[transition_key(b)][1]]
-            for key in fallen:  # a stance that falls on its own: every step from it tumbles
-                self.cache.add(key, {"delta": (0.0, 0.0, 0.0), "tumbled": 1,
-                                     "reason": int(LowerAgentReason.REACHED)})
-            fell = set(fallen)
-            run = {k: v for k, v in todo.items() if k not in fell}
+            run = {}  # in the order asked: the cache's rows must not follow the hash seed
+            for key, (b, a) in todo.items():
+                if self.stances[transition_key(b)][1]:
+                    # a stance that falls on its own: every step from it tumbles
+                    self.cache.add(key, {"delta": (0.0, 0.0, 0.0), "tumbled": 1,
+                                         "reason": int(LowerAgentReason.REACHED)})
+                else:
+                    run[key] = (b, a)
             if run:
                 self._simulate(run)
         return [self.cache.index[k] for k in keys]

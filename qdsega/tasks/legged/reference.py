@@ -25,6 +25,28 @@ def initial_stance(physics: LeggedPhysics) -> np.ndarray:
     return np.full(12, physics.legged.initial_leg_state, dtype=np.int64)
 
 
+def farthest_walking(physics: LeggedPhysics, gaits: list[np.ndarray], n_continuous: int
+                     ) -> tuple[tuple[int, dict[str, Any]] | None, int]:
+    """Of the gaits (desired leg states ``(n, 12)`` each, reached), the one that walks
+    farthest in one continuous simulation: each is chained on cached steps from the initial
+    stance, and of those that stand the ``n_continuous`` that go farthest (ties: the first
+    given) are run continuously. Returns ``(index, continuous run)`` of the farthest that
+    stands there (None if none does) and how many stood on cached steps."""
+    start = initial_stance(physics)
+    standing = []
+    for k, legs in enumerate(gaits):
+        run = physics.chain(legs, start)
+        if run["stopped_at"] is None:
+            standing.append((float(run["poses"][-1, 0]), k))
+    best = None
+    for _, k in sorted(standing, key=lambda c: (-c[0], c[1]))[:n_continuous]:
+        run = continuous_run(physics, gaits[k])
+        if run["stopped_at"] is None and (best is None or run["poses"][-1, 0] >
+                                          best[1]["poses"][-1, 0]):
+            best = (k, run)
+    return best, len(standing)
+
+
 def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
     """The physics reference speed of this body: the farthest gait found that walks in
     MuJoCo, run as one continuous simulation (``kind`` "measured").
@@ -32,9 +54,9 @@ def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
     Two sources: the minimal model's balanced optimal family (``gait.balanced_gaits``)
     chained on cached steps from the initial stance, and the wider search of periodic gaits
     (``search.search_reference``). The farthest standing ones (the family's 4, the
-    search's 16) are run continuously; the reference is the one that goes farthest there
-    without a tumble or a lower-agent failure, and says
-    where it came from (``source``). The minimal model's bound for this body stays beside
+    search's 16) are run continuously (``farthest_walking``); the reference is the one that
+    goes farthest there without a tumble or a lower-agent failure, and says where it came
+    from (``source``). The minimal model's bound for this body stays beside
     it (``minimal_distance_per_step``, an upper bound: the minimal model's step grows with
     the number of drivers, a foot's stroke does not).
 
@@ -48,35 +70,24 @@ def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
     n = physics.evaluation_steps
     minimal = LeggedTask.minimal(physics.legged, physics.broken_legs, evaluation_steps=n)
     bound = minimal.optimal_distance_per_step()
-    family = balanced_gaits(minimal, n)
-    standing, fallen = [], 0
-    for _, targets in family:
-        run = physics.chain(reached(physics, targets), initial_stance(physics))
-        if run["stopped_at"] is not None:
-            fallen += 1
-        else:
-            standing.append((float(run["poses"][-1, 0]), len(standing), targets))
-    best = None
-    for _, _, targets in sorted(standing, key=lambda c: (-c[0], c[1]))[:4]:
-        run = continuous_run(physics, targets)
-        if run["stopped_at"] is None and (best is None or run["poses"][-1, 0] >
-                                          best[1]["poses"][-1, 0]):
-            best = (reached(physics, targets), run)
+    family = [reached(physics, targets) for _, targets in balanced_gaits(minimal, n)]
+    found, standing = farthest_walking(physics, family, 4)
+    best = None if found is None else (family[found[0]], found[1]["poses"])
     search = search_reference(physics)
     ref: dict[str, Any] = {
         "kind": "measured", "minimal_distance_per_step": bound, "family_size": len(family),
-        "family_fallen": fallen,
+        "family_fallen": len(family) - standing,
         "search": {k: v for k, v in search.items() if k not in ("targets", "poses")}}
     source = "minimal optimal family"
     if search["targets"] is not None and (best is None or search["poses"][-1, 0] >
-                                          best[1]["poses"][-1, 0]):
-        best, source = (search["targets"], {"poses": search["poses"]}), "search"
+                                          best[1][-1, 0]):
+        best, source = (search["targets"], search["poses"]), "search"
     if best is None:
         raise ValueError(f"no gait found stands in physics with legs "
                          f"{', '.join(map(str, physics.broken_legs)) or 'none'} broken: this "
                          f"body has no physics reference")
-    end = best[1]["poses"][-1]
-    ref.update(source=source, targets=best[0], poses=best[1]["poses"],
+    end = best[1][-1]
+    ref.update(source=source, targets=best[0], poses=best[1],
                distance_per_step=float(end[0]) / n, lateral_per_step=float(end[1]) / n,
                heading_deg=float(np.degrees(end[2])))
     return ref

@@ -148,7 +148,7 @@ def search_reference(physics: Any, *, n_physics: int = 128, n_continuous: int = 
     the best continuous one (``distance_per_step`` etc.), or ``None`` under ``targets``
     when none stands, with the search's counts.
     """
-    from qdsega.tasks.legged.reference import continuous_run, initial_stance, reached
+    from qdsega.tasks.legged.reference import farthest_walking, initial_stance, reached
 
     n = physics.evaluation_steps
     task = LeggedTask.minimal(physics.legged, physics.broken_legs, evaluation_steps=n)
@@ -170,21 +170,10 @@ def search_reference(physics: Any, *, n_physics: int = 128, n_continuous: int = 
         before = np.vstack([start, legs[:PERIOD]])
         pairs.extend(zip(before, legs[:PERIOD + 1], strict=True))
     physics.steps(pairs)
-    cached = []
-    for k, legs in enumerate(chosen):
-        run = physics.chain(legs, start)
-        if run["stopped_at"] is None:
-            cached.append((float(run["poses"][-1, 0]), k))
-    cached.sort(key=lambda c: (-c[0], c[1]))
-    best = None
-    for _, k in cached[:n_continuous]:
-        run = continuous_run(physics, chosen[k])
-        if run["stopped_at"] is None and (best is None or run["poses"][-1, 0] >
-                                          best[1]["poses"][-1, 0]):
-            best = (k, run)
+    best, standing = farthest_walking(physics, chosen, n_continuous)
     out: dict[str, Any] = {
         "candidates": int(len(roles)), "run_in_physics": int(len(chosen)),
-        "stand_cached": len(cached), "run_continuously": min(len(cached), n_continuous),
+        "stand_cached": standing, "run_continuously": min(standing, n_continuous),
         "min_screen_margin": float(margins[order[-1]]) if len(order) else float("nan")}
     if best is None:
         return {**out, "targets": None}

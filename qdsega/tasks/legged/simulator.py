@@ -13,12 +13,11 @@ dragging on the ground (a 2 -> 3 leg swings in the air); a phase that no leg nee
 skipped. A step in which no planted leg swings (nothing drives, the body stays) is run
 *support first* instead (``plan``, ``LeggedPhysicsConfig.still_step_order``): feet in the
 air swing and land before others lift. After the ramps the step has *arrived* when every
-working joint is within
-``tolerance_deg`` of its target and turns slower than ``velocity_tolerance`` and the torso
-is at rest (``body_speed_tolerance``). The simulation of each step until its verdict is
-known (arrived, fallen, failed) and the verdicts otherwise (``SATURATED``, ``TIMEOUT``,
-``DIVERGED``) are the shared layer's (``qdsega.sim.rollout``); tumbling is
-``qdsega.tasks.legged.support``.
+working joint is within ``tolerance_deg`` of its target and turns slower than
+``velocity_tolerance`` and the torso is at rest (``body_speed_tolerance``). The
+simulation of each step until its verdict is known (arrived, fallen, failed) and the
+verdicts otherwise (``SATURATED``, ``TIMEOUT``, ``DIVERGED``) are the shared layer's
+(``qdsega.sim.rollout``); tumbling is ``qdsega.tasks.legged.support``.
 
 Broken legs (PyMJCF, ``scene``): their servos and joints are removed, the leg is folded
 up (lift ``broken_fold_deg``) and its foot collides with nothing, so it neither moves nor
