@@ -165,6 +165,44 @@ def transfer_table(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             for k, v in sorted(groups.items())]
 
 
+def transfer_markdown(rows: list[dict[str, Any]], *, policy: str = "Q-table (closed loop)"
+                      ) -> str:
+    """The transfer rows of one ``policy`` as two Markdown tables, one column per run: the
+    distance per step (the step it stopped at in brackets) and the heading after the
+    episode; one row per (learned on, body, generation, evaluated on)."""
+    rows = [r for r in rows if r["policy"] == policy]
+    runs = sorted({str(r["run"]) for r in rows})
+    order = {"minimal": 0, "minimal_calibrated": 1, "physics": 2}
+
+    def key(r: dict[str, Any]) -> tuple:
+        return (f"{r['learned_on']} ({r['preset']})", r["broken_legs"], int(r["generation"]),
+                r["evaluated_on"])
+
+    keys = sorted({key(r) for r in rows},
+                  key=lambda k: (order.get(k[0].split()[0], 9), k[0], k[1], k[2],
+                                 order.get(k[3], 9)))
+    cell = {(*key(r), str(r["run"])): r for r in rows}
+
+    def table(fmt) -> list[str]:
+        lines = ["| learned on | broken legs | generation | evaluated on | "
+                 + " | ".join(runs) + " |",
+                 "| --- | --- | --- | --- | " + " | ".join("---" for _ in runs) + " |"]
+        for k in keys:
+            vals = [fmt(cell[(*k, run)]) if (*k, run) in cell else "-" for run in runs]
+            lines.append(f"| {k[0]} | {k[1] or 'none'} | {k[2]} | {k[3]} | "
+                         + " | ".join(vals) + " |")
+        return lines
+
+    def distance(r: dict[str, Any]) -> str:
+        stopped = int(r["stopped_at"])
+        return f"{float(r['distance_per_step']):.3f}" + (f" ({stopped})" if stopped else "")
+
+    return "\n".join([f"Greedy distance per step [m] (the step it stopped at), {policy}:", "",
+                      *table(distance), "",
+                      f"Heading after the episode [deg], {policy}:", "",
+                      *table(lambda r: f"{float(r['heading_deg']):+.0f}"), ""])
+
+
 def figures(rows: list[dict[str, Any]], out: Path) -> None:
     import matplotlib
 
@@ -256,5 +294,6 @@ def compare(args: argparse.Namespace) -> dict[str, Any]:
         moved = transfer_rows(episodes, physics_for, {"minimal": config, "minimal_calibrated": cal})
         write_csv(args.out / "transfer.csv", moved)
         summary["transfer"] = transfer_table(moved)
+        (args.out / "transfer.md").write_text(transfer_markdown(moved))
     figures(rows, args.out)
     return summary

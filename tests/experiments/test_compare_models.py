@@ -38,6 +38,14 @@ def test_legged_comparison_writes_every_output_and_resumes(tmp_path, legged_run,
         if r["policy"].startswith("Q-table") and r["evaluated_on"] == "minimal":
             measured = metrics[int(r["generation"])]["distance_per_step"]
             assert float(r["distance_per_step"]) == float(measured)
+    # transfer.md: one column per run, one row per (learned on, body, generation, backend)
+    table = (whole / "transfer.md").read_text()
+    for r in moved:
+        if r["policy"].startswith("Q-table"):
+            stopped = f" ({r['stopped_at']})" if int(r["stopped_at"]) else ""
+            body = r["broken_legs"] or "none"
+            assert (f"| minimal (selective) | {body} | {r['generation']} | {r['evaluated_on']} "
+                    f"| {float(r['distance_per_step']):.3f}{stopped} |") in table
     for name in ("transitions.png", "tumble_vs_margin.png"):
         assert (whole / "figures" / name).stat().st_size > 0
     # killed after two chunks: the resumed comparison simulates the rest, same table
