@@ -131,6 +131,10 @@ class TransitionSimulator:
         self.working = np.flatnonzero(~np.asarray(broken, dtype=bool))
         self.swing = swing_angle(model, legged)
         self.lift = math.radians(config.lift_deg)
+        # targets of leg states 1-4 (index 0 unused): forward in 1 and 3, up in 3 and 4
+        self._swing_of_state = np.array([np.nan, self.swing, -self.swing, self.swing,
+                                         -self.swing])
+        self._lift_of_state = np.array([np.nan, 0.0, 0.0, self.lift, self.lift])
         # named access, once: actuators, joints and sensors of the working legs
         legs = [leg + 1 for leg in self.working]
         self.ctrl_swing = np.array([model.actuator(f"swing{leg}").id for leg in legs])
@@ -155,6 +159,7 @@ class TransitionSimulator:
                                     for kind in ("swing", "lift")])
         # a foot whose centre is this low rests on the floor (its radius and a clearance)
         self.touch_z = float(model.geom("foot1").size[0]) + config.touch_clearance_m
+        self._ramp_columns: dict[tuple[float, float], np.ndarray] = {}  # ``_ramps``
         self.torque_limit = np.array([model.actuator_forcerange[model.actuator(
             f"{kind}{leg}").id, 1] for leg in legs for kind in ("swing", "lift")])
 
@@ -162,9 +167,7 @@ class TransitionSimulator:
     def targets(self, leg_states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(swing, lift) targets [rad] of the working legs for leg states 1-4 ``(..., 12)``."""
         st = np.asarray(leg_states)[..., self.working]
-        swing = np.where((st == 1) | (st == 3), self.swing, -self.swing)
-        lift = np.where(st >= 3, self.lift, 0.0)
-        return swing, lift
+        return self._swing_of_state[st], self._lift_of_state[st]
 
     def joint_targets(self, leg_states: np.ndarray) -> np.ndarray:
         """Targets in the order of ``joint_qpos`` (swing, lift per working leg)."""
@@ -207,18 +210,35 @@ class TransitionSimulator:
         return StepPlan(swing_start, lift_start, np.where(
             lowering, cfg.lower_time_s, cfg.lift_time_s), end, support_first=True)
 
-    def control(self, before: np.ndarray, after: np.ndarray, n_steps: int) -> np.ndarray:
-        """``(n_steps, nu)`` setpoints of the step before -> after (``plan``)."""
+    def control(self, before: np.ndarray, after: np.ndarray, n_steps: int,
+                plan: StepPlan | None = None) -> np.ndarray:
+        """``(n_steps, nu)`` setpoints of the step before -> after (``plan``, made here if
+        not given): ``cosine_ramp`` of each working leg's swing and lift, bit for bit."""
         s0, l0 = self.targets(before)
         s1, l1 = self.targets(after)
-        plan = self.plan(before, after)
-        times = np.arange(n_steps) * self.dt
+        plan = self.plan(before, after) if plan is None else plan
         ctrl = np.zeros((n_steps, self.model.nu))
-        ctrl[:, self.ctrl_swing] = cosine_ramp(s0, s1, times, plan.swing_start,
-                                               self.config.swing_time_s)
-        ctrl[:, self.ctrl_lift] = cosine_ramp(l0, l1, times, plan.lift_start,
-                                              plan.lift_time[None, :])
+        swing_time = np.full(s0.size, self.config.swing_time_s)
+        ctrl[:, self.ctrl_swing] = s0 + (s1 - s0) * 0.5 * self._ramps(
+            plan.swing_start, swing_time, n_steps)
+        ctrl[:, self.ctrl_lift] = l0 + (l1 - l0) * 0.5 * self._ramps(
+            plan.lift_start, plan.lift_time, n_steps)
         return ctrl
+
+    def _ramps(self, start: np.ndarray, duration: np.ndarray, n_steps: int) -> np.ndarray:
+        """``(n_steps, len(start))``: ``1 - cos(pi tau)`` of ``cosine_ramp`` for each
+        (start, duration), the columns kept: a batch asks for a handful of distinct ramps
+        thousands of times, and computing them was a fifth of a step's time (issue 15)."""
+        cols = []
+        for t0, d in zip(start.tolist(), duration.tolist(), strict=True):
+            col = self._ramp_columns.get((t0, d))
+            if col is None or len(col) < n_steps:
+                times = np.arange(max(n_steps, 2 * len(col) if col is not None else 0))
+                col = cosine_ramp(np.zeros(1), np.full(1, 2.0), times * self.dt,
+                                  np.full(1, t0), d)[:, 0]
+                self._ramp_columns[(t0, d)] = col
+            cols.append(col[:n_steps])
+        return np.stack(cols, axis=1)
 
     # -- physics ------------------------------------------------------------------------
     def held_up(self, control: np.ndarray) -> np.ndarray:
@@ -291,12 +311,13 @@ class TransitionSimulator:
         """
         cfg = self.config
         n = len(initial)
-        ramp_end = np.array([self.plan(b, a).end for b, a in zip(before, after, strict=True)])
+        plans = [self.plan(b, a) for b, a in zip(before, after, strict=True)]
+        ramp_end = np.array([plan.end for plan in plans])
         first = np.ceil((ramp_end + min(cfg.first_settle_s, cfg.settle_timeout_s)) / self.dt)
         first = first.astype(int) + 1
         total = np.ceil((ramp_end + cfg.settle_timeout_s) / self.dt).astype(int) + 1
-        control = np.stack([self.control(b, a, int(total.max())) for b, a in
-                            zip(before, after, strict=True)])
+        control = np.stack([self.control(b, a, int(total.max()), plan) for b, a, plan in
+                            zip(before, after, plans, strict=True)])
         goal = [self.joint_targets(a) for a in after]
         held_up = [self.held_up(c) for c in control]
         t_start = [float(x[0]) for x in initial]
