@@ -30,7 +30,9 @@ from qdsega.cli import OneLineParser, versions
 from qdsega.io import read_json, write_json
 
 #: the figures before the work on speed (README at 5104a7c, 2 cores; the machine's own mj_step
-#: speed is printed beside, as machines differ): (benchmark key, field) -> (figure, target)
+#: speed is printed beside, as machines differ): (benchmark key, field) -> (figure, target).
+#: The two ratios were measured with the plain rollout's setpoints made inside its clock;
+#: they are made before it since 2026-12-17, which lowers every ratio measured since.
 BEFORE = {
     ("legged_physics", "cold_wall_s"): (1586.0, 780.0),
     ("arm_physics", "cold_wall_s"): (506.0, 240.0),
@@ -153,20 +155,23 @@ def bench_arm_physics_rates(n_moves: int = 256, frames: int = 120) -> dict:
         for i in range(0, n_moves, batch):
             sim.simulate(q0[i:i + batch], q1[i:i + batch])
         ours = sim.batch.mj_steps / (time.perf_counter() - start)
-        # plain rollout: the same initial states, controls and step counts
+        # plain rollout: the same initial states, controls and step counts, made before the
+        # clock starts: what is timed is MuJoCo alone
         omega = arm.joint_speed
-        steps = raw = 0
-        start = time.perf_counter()
+        work = []
         for i in range(0, n_moves, batch):
             a, b = q0[i:i + batch], q1[i:i + batch]
             n = int(np.ceil((np.abs(b - a).max() / omega + sim.config.first_settle_s)
                             / sim.batch.dt)) + 1
             t = np.arange(n) * sim.batch.dt
-            control = np.stack([ramp(x, y, omega, t) for x, y in zip(a, b, strict=True)])
-            initial = np.stack([sim.initial_state(x) for x in a])
-            rollout.rollout(sim.model, sim.batch.datas, initial, control, nstep=n,
-                            persistent_pool=True)
-            steps += n * len(a)
+            work.append((np.stack([sim.initial_state(x) for x in a]),
+                         np.stack([ramp(x, y, omega, t) for x, y in zip(a, b, strict=True)])))
+        steps = 0
+        start = time.perf_counter()
+        for initial, control in work:
+            rollout.rollout(sim.model, sim.batch.datas, initial, control,
+                            nstep=control.shape[1], persistent_pool=True)
+            steps += control.shape[0] * control.shape[1]
         raw = steps / (time.perf_counter() - start)
         out[f"batch{batch}_mj_steps_per_s"] = round(ours)
         out[f"batch{batch}_rollout_mj_steps_per_s"] = round(raw)
@@ -225,16 +230,20 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
         for i in range(0, n_steps, batch):
             sim.simulate(initial[i:i + batch], before[i:i + batch], after[i:i + batch])
         ours = sim.batch.mj_steps / (time.perf_counter() - start)
-        steps = 0
-        start = time.perf_counter()
+        # plain rollout of the same steps to the end of their first stage, its setpoints
+        # made before the clock starts: what is timed is MuJoCo alone
+        controls = []
         for i in range(0, n_steps, batch):
             b, a = before[i:i + batch], after[i:i + batch]
             ramp_end = max(sim.plan(x, y).end for x, y in zip(b, a, strict=True))
             n = int(np.ceil((ramp_end + sim.config.first_settle_s) / sim.dt)) + 1
-            control = np.stack([sim.control(x, y, n) for x, y in zip(b, a, strict=True)])
-            rollout.rollout(sim.model, sim.batch.datas, initial[i:i + batch], control, nstep=n,
-                            persistent_pool=True)
-            steps += n * len(b)
+            controls.append(np.stack([sim.control(x, y, n) for x, y in zip(b, a, strict=True)]))
+        steps = 0
+        start = time.perf_counter()
+        for i, control in zip(range(0, n_steps, batch), controls, strict=True):
+            rollout.rollout(sim.model, sim.batch.datas, initial[i:i + batch], control,
+                            nstep=control.shape[1], persistent_pool=True)
+            steps += control.shape[0] * control.shape[1]
         raw = steps / (time.perf_counter() - start)
         out[f"batch{batch}_mj_steps_per_s"] = round(ours)
         out[f"batch{batch}_rollout_mj_steps_per_s"] = round(raw)
