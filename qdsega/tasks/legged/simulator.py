@@ -159,7 +159,9 @@ class TransitionSimulator:
                                     for kind in ("swing", "lift")])
         # a foot whose centre is this low rests on the floor (its radius and a clearance)
         self.touch_z = float(model.geom("foot1").size[0]) + config.touch_clearance_m
-        self._ramp_columns: dict[tuple[float, float], np.ndarray] = {}  # ``_ramps``
+        # ``_ramps``: the column of each (start, duration) kept so far
+        self._ramp_index: dict[tuple[float, float], int] = {}
+        self._ramp_matrix = np.zeros((0, 0))
         self.torque_limit = np.array([model.actuator_forcerange[model.actuator(
             f"{kind}{leg}").id, 1] for leg in legs for kind in ("swing", "lift")])
 
@@ -227,18 +229,19 @@ class TransitionSimulator:
 
     def _ramps(self, start: np.ndarray, duration: np.ndarray, n_steps: int) -> np.ndarray:
         """``(n_steps, len(start))``: ``1 - cos(pi tau)`` of ``cosine_ramp`` for each
-        (start, duration), the columns kept: a batch asks for a handful of distinct ramps
+        (start, duration), from kept columns: a run asks for a handful of distinct ramps
         thousands of times, and computing them was a fifth of a step's time (issue 15)."""
-        cols = []
-        for t0, d in zip(start.tolist(), duration.tolist(), strict=True):
-            col = self._ramp_columns.get((t0, d))
-            if col is None or len(col) < n_steps:
-                times = np.arange(max(n_steps, 2 * len(col) if col is not None else 0))
-                col = cosine_ramp(np.zeros(1), np.full(1, 2.0), times * self.dt,
-                                  np.full(1, t0), d)[:, 0]
-                self._ramp_columns[(t0, d)] = col
-            cols.append(col[:n_steps])
-        return np.stack(cols, axis=1)
+        index = self._ramp_index
+        keys = list(zip(start.tolist(), duration.tolist(), strict=True))
+        if any(k not in index for k in keys) or n_steps > self._ramp_matrix.shape[0]:
+            for k in keys:
+                index.setdefault(k, len(index))
+            rows = max(n_steps, 2 * self._ramp_matrix.shape[0])
+            times = np.arange(rows) * self.dt
+            starts, durations = (np.array(v) for v in zip(*index, strict=True))
+            self._ramp_matrix = cosine_ramp(np.zeros(len(index)), np.full(len(index), 2.0),
+                                            times, starts, durations[None, :])
+        return self._ramp_matrix[:n_steps, [index[k] for k in keys]]
 
     # -- physics ------------------------------------------------------------------------
     def held_up(self, control: np.ndarray) -> np.ndarray:
