@@ -166,11 +166,16 @@ def fit_minimal(rows: list[dict[str, Any]], *, v_grid: np.ndarray | None = None
     for v in (np.arange(0.0, 3.0001, 0.01) if v_grid is None else v_grid):
         f = _side_force(counts[:, :, 0], v * counts[:, :, 1])
         total, moment = f[:, 0] + f[:, 1], f[:, 1] - f[:, 0]
-        c_u = float(total @ dx / (total @ total)) if total @ total > 0 else 0.0
-        c_th = float(moment @ dth / (moment @ moment)) if moment @ moment > 0 else 0.0
+        # each a one-dimensional least squares; the minimal model's domain (c_u, c_theta
+        # >= 0) is a bound, and a convex quadratic's minimum on a half-line is its clip
+        c_u = max(float(total @ dx / (total @ total)), 0.0) if total @ total > 0 else 0.0
+        c_th = max(float(moment @ dth / (moment @ moment)), 0.0) if moment @ moment > 0 else 0.0
         err = np.mean(((c_u * total - dx) / sx) ** 2) + np.mean(((c_th * moment - dth) / st) ** 2)
         if best is None or err < best[0]:
             best = (err, float(v), c_u, c_th)
+    if best[2] <= 0:
+        raise ValueError(f"calibration: the {len(rows)} steps that stand in physics do not "
+                         "move forward with the drive force (c_u would be <= 0)")
     return {"u": 1.0, "v": best[1], "c_u": best[2], "c_theta": best[3], "n_rows": len(rows)}
 
 

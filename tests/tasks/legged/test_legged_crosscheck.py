@@ -76,6 +76,25 @@ def test_calibration_recovers_the_constants_the_minimal_model_generated():
     assert before["dx"]["mean"] > 1e-3  # the paper's constants are not the truth here
 
 
+def test_calibration_keeps_to_the_minimal_models_domain():
+    # steps that turn against their moment (as a few physics steps can): the best c_theta
+    # >= 0 is 0, not a negative constant LeggedConfig refuses; steps that never move
+    # forward are refused in one line
+    truth = dataclasses.replace(CFG, v=0.6, c_u=0.012, c_theta=0.03)
+    rows = []
+    for body, before, after, source in random_pairs(np.random.default_rng(5), 200, ()):
+        m = minimal_step(truth, body, before, after)
+        rows.append({"source": source, "broken_legs": "", "before": "".join(map(str, before)),
+                     "after": "".join(map(str, after)), "physics_tumbled": m["tumbled"],
+                     "physics_reason": "REACHED", "physics_dx": m["dx"], "physics_dy": m["dy"],
+                     "physics_dtheta": -m["dtheta"]})
+    fit = fit_minimal(rows)
+    assert fit["c_theta"] == 0.0 and fit["c_u"] == pytest.approx(0.012, rel=1e-9)
+    calibrated(CFG, fit)  # a valid configuration
+    with pytest.raises(ValueError, match="do not move forward"):
+        fit_minimal([{**r, "physics_dx": 0.0} for r in rows])
+
+
 def test_a_scripted_gait_transfers(physics, tmp_path):
     """The best standing gait of the optimal family, replayed on both backends: the minimal
     model walks it at its bound, physics as its reference says, without a fall."""
