@@ -9,8 +9,14 @@
 
   <!-- 4 ms steps: the feet's contacts (solref 0.01 s) still span 2.5 steps, and the servos'
        damping (kv) is integrated implicitly (implicitfast); 2 ms gave the same gaits within
-       3 % (README) at twice the cost. -->
-  <option timestep="0.004" integrator="implicitfast"/>
+       3 % (README) at twice the cost.
+       Elliptic friction cones: the default pyramidal cone has its four edges along the
+       floor's x and y axes, so friction, and with it a step, depends on the robot's
+       heading. The same step from the same stance turned 5 deg went from a COM outside
+       the feet for 3 physics steps to 12 (a tumble), and cached steps (all simulated
+       heading +x) disagreed with continuous walks that had turned (issue 12). With this
+       cone a step is the same at any heading to 1e-12 (tested). -->
+  <option timestep="0.004" integrator="implicitfast" cone="elliptic"/>
 
   <default>
     <default class="swing_left">

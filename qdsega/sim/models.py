@@ -8,6 +8,7 @@ the import system (``importlib.resources``), never through a path relative to th
 
 from __future__ import annotations
 
+import hashlib
 from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -55,6 +56,15 @@ def load_mjcf(robot: str, file: str = "scene.xml") -> mjcf.RootElement:
         files = sorted(p.name for p in model_dir(robot).glob("*.xml"))
         raise ValueError(f"{robot!r} has no MJCF file {file!r}: expected one of {files}")
     return mjcf.from_path(str(path))
+
+
+def mjcf_digest(root: mjcf.RootElement) -> str:
+    """A short sha256 of the MJCF a model compiles from (its XML and assets): a run records
+    it, so that a run of an edited model is never taken for one of today's."""
+    digest = hashlib.sha256(root.to_xml_string().encode())
+    for name, data in sorted(root.get_assets().items()):
+        digest.update(name.encode() + data)
+    return digest.hexdigest()[:16]
 
 
 def compile_mjcf(root: mjcf.RootElement) -> mujoco.MjModel:

@@ -30,7 +30,7 @@ from qdsega.layered import (
 )
 from qdsega.rundir import RECORD_EPISODE
 from qdsega.sim.cache import TransitionCache, transition_key
-from qdsega.sim.models import compile_mjcf
+from qdsega.sim.models import compile_mjcf, mjcf_digest
 from qdsega.sim.rollout import STATE_SPEC
 from qdsega.subset import ClosedSubset
 from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
@@ -277,5 +277,6 @@ class LeggedPhysics:
         }
 
     def describe(self) -> dict[str, Any]:
-        return {"reference_gait": {k: v for k, v in self.reference().items()
+        return {"mjcf_sha256": mjcf_digest(self.mjcf),
+                "reference_gait": {k: v for k, v in self.reference().items()
                                    if k not in ("targets", "poses")}}

@@ -638,10 +638,12 @@ def test_a_step_whose_verdict_depends_on_its_start_is_cached_as_the_worse() -> N
     step 5 left the robot, tipping 2.8-2.9 deg. Under a continuous run's rule (12 steps, 4
     deg) it stands from the first start and falls from the second; the cached step, the
     one learning meets, is judged by the stricter rule and falls: the worse of the two.
-    (With today's 6 mm it stands from both starts in a continuous run.)"""
+    (With today's 6 mm it stands from both starts in a continuous run.) The case is of the
+    model before the elliptic friction cone, so it is built with the pyramidal one."""
     intact = LeggedPhysics(CONFIG, (), dataclasses.replace(LeggedPhysicsConfig(),
                                                            touch_clearance_m=0.002),
                            evaluation_steps=STEPS)
+    intact.model.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL  # nothing simulated yet
     sim = intact.simulator
     gait = np.array([[2, 2, 3, 2, 2, 3, 4, 1, 4, 2, 4, 4], [2, 3, 2, 4, 3, 1, 4, 1, 3, 3, 1, 2],
                      [2, 1, 2, 2, 1, 2, 1, 3, 4, 2, 2, 3], [4, 2, 4, 4, 2, 2, 2, 1, 1, 2, 2, 3],
@@ -657,3 +659,44 @@ def test_a_step_whose_verdict_depends_on_its_start_is_cached_as_the_worse() -> N
     assert not from_rest.tumbled and from_last.tumbled
     assert all(r.tumbled for r in sim.simulate(*both, rule="cached"))
     assert intact.chain(gait, stance())["stopped_at"] is not None
+
+
+def _turned(state: np.ndarray, sim: TransitionSimulator, yaw: float) -> np.ndarray:
+    """A FULLPHYSICS state with the whole robot turned by ``yaw`` about the world z axis."""
+    out = state.copy()
+    a, v = 1 + sim.root_qpos, 1 + sim.model.nq + sim.root_qvel
+    c, s = math.cos(yaw), math.sin(yaw)
+    out[a:a + 2] = [c * state[a] - s * state[a + 1], s * state[a] + c * state[a + 1]]
+    turn = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    mujoco.mju_mulQuat(out[a + 3:a + 7], turn, state[a + 3:a + 7].copy())
+    # a free joint's linear velocity is in the world frame, its angular one in the body's
+    out[v:v + 2] = [c * state[v] - s * state[v + 1], s * state[v] + c * state[v + 1]]
+    return out
+
+
+@pytest.mark.parametrize("body, before, after", [
+    ((), "111111111111", "232323232323"),  # legs 2, 4, .. drive from the initial stance
+    # a learned step of the broken body (seed 2, generation 200, issue 12): under the default
+    # pyramidal friction cone its centre of mass left the feet for 3 physics steps at
+    # heading 0 and for 12 (a tumble) turned by -5 deg
+    ((1, 3), "111213133123", "111124311242"),
+])
+def test_a_step_is_the_same_at_any_heading(body, before, after, intact, broken):
+    # what the transition cache stands on: every cached step is simulated heading +x, and a
+    # continuous walk meets it at whatever heading the walk has turned to
+    physics = intact if not body else broken
+    sim = physics.simulator
+    b, a = (np.array([int(c) for c in x]) for x in (before, after))
+    rest = physics.rest_state(b)
+    results = []
+    for deg in (0.0, -5.0, 13.0, 45.0):
+        yaw = math.radians(deg)
+        start = _turned(rest, sim, yaw)
+        res = sim.simulate(start[None], b[None], a[None])[0]
+        results.append((body_delta(torso_pose(start, sim.root_qpos),
+                                   torso_pose(res.end_state, sim.root_qpos)),
+                        res.tumbled, res.duration, res.reason))
+    for delta, tumbled, duration, reason in results[1:]:
+        np.testing.assert_allclose(delta, results[0][0], atol=1e-6)
+        assert (tumbled, reason) == results[0][1:2] + results[0][3:]
+        assert duration == pytest.approx(results[0][2], abs=1e-9)
