@@ -292,8 +292,8 @@ MINIMAL_MODELS: dict[str, MinimalModel] = {m.name: m for m in (
     MinimalModel(
         "calibrated",
         "python -m experiments.compare_models --robot legged --random 400 --seed 0 (no "
-        "--runs; the lower agents and tumble rule of 2026-12-17): least squares of (7)-(13) "
-        "on the training half, 464 steps standing in physics; held-out mean |dtheta| 0.42 -> "
-        "0.25 deg, mean |dx| 1.8 -> 1.3 mm",
-        {"u": 1.0, "v": 0.73, "c_u": 0.013707, "c_theta": 0.038616}),
+        "--runs; the lower agents and tumble rule of 2026-12-17, the elliptic friction "
+        "cone): least squares of (7)-(13) on the training half, 464 steps standing in "
+        "physics; held-out mean |dtheta| 0.49 -> 0.35 deg, mean |dx| 2.0 -> 1.8 mm",
+        {"u": 1.0, "v": 0.60, "c_u": 0.013329, "c_theta": 0.033326}),
 )}
