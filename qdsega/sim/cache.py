@@ -1,18 +1,18 @@
 """The transition cache: each distinct simulated transition once, in flat arrays for numba.
 
-Why transitions can be cached at all is in ``DESIGN.md``: the upper agent waits until
-every lower agent has arrived, so a transition's outcome depends on (from-state, to-state)
-only. For the legged robot that also needs a floor that is the same in every direction:
-every step is simulated heading +x, a walk meets it at any heading, and MuJoCo's default
-pyramidal friction cone is not (the model uses the elliptic one; tested). A transition is keyed by the bytes of both states' genes (``transition_key``) and
-stored as one row of fixed-size *fields* (e.g. the lower agents' reason) and, optionally,
-a variable number of *samples* (e.g. the joint angles along the motion) appended to one
-pool; a row with samples also gets the fields ``start`` and ``length`` into the pool.
-Arrays grow by doubling and ``columns`` hands out views, so adding costs no copy of what
-is stored. What is cached never changes a result: a transition's simulation does not
-depend on its batch (tested), so an empty cache after a resume gives the same run, and
-``keep`` may drop what is no longer needed to bound the memory (``epoch`` counts drops:
-rows handed out before one are void).
+Why transitions can be cached at all is in ``DESIGN.md``: the upper agent waits until every
+lower agent has arrived, so a transition's outcome depends on (from-state, to-state) only.
+For the legged robot that also needs a floor that is the same in every direction: every
+step is simulated heading +x, a walk meets it at any heading, and MuJoCo's default
+pyramidal friction cone is not (the model uses the elliptic one; tested). A transition is
+keyed by the bytes of both states' genes (``transition_key``) and stored as one row of
+fixed-size *fields* (e.g. the lower agents' reason) and, optionally, a variable number of
+*samples* (e.g. the joint angles along the motion) appended to one pool; a row with samples
+also gets the fields ``start`` and ``length`` into the pool. Arrays grow by doubling and
+``columns`` hands out views, so adding costs no copy of what is stored. What is cached
+never changes a result: a transition's simulation does not depend on its batch (tested), so
+an empty cache after a resume gives the same run, and ``keep`` may drop what is no longer
+needed to bound the memory (``epoch`` counts drops: rows handed out before one are void).
 """
 
 from __future__ import annotations

@@ -236,7 +236,8 @@ class TransitionSimulator:
         if any(k not in index for k in keys) or n_steps > self._ramp_matrix.shape[0]:
             for k in keys:
                 index.setdefault(k, len(index))
-            rows = max(n_steps, 2 * self._ramp_matrix.shape[0])
+            kept = self._ramp_matrix.shape[0]
+            rows = kept if n_steps <= kept else max(n_steps, 2 * kept)  # doubles if too short
             times = np.arange(rows) * self.dt
             starts, durations = (np.array(v) for v in zip(*index, strict=True))
             self._ramp_matrix = cosine_ramp(np.zeros(len(index)), np.full(len(index), 2.0),

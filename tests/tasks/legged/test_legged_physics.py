@@ -24,6 +24,7 @@ from qdsega.tasks.legged.simulator import (
     BROKEN_RGBA,
     TransitionSimulator,
     body_delta,
+    cosine_ramp,
     torso_pose,
 )
 from qdsega.tasks.legged.support import (
@@ -700,3 +701,24 @@ def test_a_step_is_the_same_at_any_heading(body, before, after, intact, broken):
         np.testing.assert_allclose(delta, results[0][0], atol=1e-6)
         assert (tumbled, reason) == results[0][1:2] + results[0][3:]
         assert duration == pytest.approx(results[0][2], abs=1e-9)
+
+
+@pytest.mark.parametrize("order", ["support_first", "lift_first"])
+def test_setpoints_from_kept_ramps_are_the_cosine_ramps_bit_for_bit(order, broken):
+    # issue 15: the setpoints come from kept ramp columns, and results stay bit for bit
+    sim = TransitionSimulator(broken.model, CONFIG, dataclasses.replace(
+        LeggedPhysicsConfig(), still_step_order=order), np.isin(np.arange(N_LEGS), [0, 2]))
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        b, a = rng.integers(1, 5, N_LEGS), rng.integers(1, 5, N_LEGS)
+        n = int(rng.integers(20, 300))
+        s0, l0 = sim.targets(b)
+        s1, l1 = sim.targets(a)
+        plan = sim.plan(b, a)
+        t = np.arange(n) * sim.dt
+        want = np.zeros((n, sim.model.nu))
+        want[:, sim.ctrl_swing] = cosine_ramp(s0, s1, t, plan.swing_start,
+                                              sim.config.swing_time_s)
+        want[:, sim.ctrl_lift] = cosine_ramp(l0, l1, t, plan.lift_start, plan.lift_time[None, :])
+        assert np.array_equal(sim.control(b, a, n), want)
+    assert sim._ramp_matrix.shape[0] < 600  # grown to the longest step asked, not per ramp
