@@ -175,12 +175,11 @@ def transfer_markdown(rows: list[dict[str, Any]], *, policy: str = "Q-table (clo
     order = {"minimal": 0, "minimal_calibrated": 1, "physics": 2}
 
     def key(r: dict[str, Any]) -> tuple:
-        return (f"{r['learned_on']} ({r['preset']})", r["broken_legs"], int(r["generation"]),
+        return (r["learned_on"], r["preset"], r["broken_legs"], int(r["generation"]),
                 r["evaluated_on"])
 
-    keys = sorted({key(r) for r in rows},
-                  key=lambda k: (order.get(k[0].split()[0], 9), k[0], k[1], k[2],
-                                 order.get(k[3], 9)))
+    keys = sorted({key(r) for r in rows}, key=lambda k: (order.get(k[0], 9), *k[1:4],
+                                                          order.get(k[4], 9)))
     cell = {(*key(r), str(r["run"])): r for r in rows}
 
     def table(fmt) -> list[str]:
@@ -189,7 +188,7 @@ def transfer_markdown(rows: list[dict[str, Any]], *, policy: str = "Q-table (clo
                  "| --- | --- | --- | --- | " + " | ".join("---" for _ in runs) + " |"]
         for k in keys:
             vals = [fmt(cell[(*k, run)]) if (*k, run) in cell else "-" for run in runs]
-            lines.append(f"| {k[0]} | {k[1] or 'none'} | {k[2]} | {k[3]} | "
+            lines.append(f"| {k[0]} ({k[1]}) | {k[2] or 'none'} | {k[3]} | {k[4]} | "
                          + " | ".join(vals) + " |")
         return lines
 

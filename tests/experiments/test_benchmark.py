@@ -3,7 +3,8 @@
 import mujoco
 import numpy as np
 
-from experiments.benchmark import BEFORE, before_and_now, mujoco_timers
+from experiments.benchmark import BEFORE, before_and_now
+from experiments.physics_rates import mujoco_timers
 
 PENDULUM = """
 <mujoco><worldbody><body><joint name="hinge" type="hinge" axis="0 1 0"/>

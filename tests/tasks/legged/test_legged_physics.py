@@ -697,10 +697,11 @@ def test_a_step_is_the_same_at_any_heading(body, before, after, intact, broken):
         results.append((body_delta(torso_pose(start, sim.root_qpos),
                                    torso_pose(res.end_state, sim.root_qpos)),
                         res.tumbled, res.duration, res.reason))
+    delta0, tumbled0, duration0, reason0 = results[0]
     for delta, tumbled, duration, reason in results[1:]:
-        np.testing.assert_allclose(delta, results[0][0], atol=1e-6)
-        assert (tumbled, reason) == results[0][1:2] + results[0][3:]
-        assert duration == pytest.approx(results[0][2], abs=1e-9)
+        np.testing.assert_allclose(delta, delta0, atol=1e-6)
+        assert (tumbled, reason) == (tumbled0, reason0)
+        assert duration == pytest.approx(duration0, abs=1e-9)
 
 
 @pytest.mark.parametrize("order", ["support_first", "lift_first"])
