@@ -94,14 +94,21 @@ def legged_row(path: Path, reading: ClaimReading = READING) -> dict[str, Any]:
     drift = raw[f"drift_{last}"]
     tumbled = float(rows[-1].get("greedy_tumbled", "nan") or "nan")
     leg2, leg8, others = raw["drives_leg2"], raw["drives_leg8"], raw["drives_others_mean"]
+    straight = bool(drift <= reading.straight)
     return {"ratio_before": ratio_before, "ratio_first_after": ratio_first,
             "ratio_after": ratio_after, "drift": drift, "greedy_tumbled": tumbled,
+            "heading_end": raw[f"heading_{last}"], "drivers_left": raw["drivers_left"],
+            "drivers_right": raw["drivers_right"], "steps_driving": raw["steps_driving"],
             "drives_leg2": leg2, "drives_leg8": leg8, "drives_others_mean": others,
             "near_optimal_intact": _decided(ratio_before, ratio_before >= reading.near_optimal),
             "moves_broken": _decided(ratio_first, ratio_first > 0),
             "near_optimal_broken": _decided(ratio_after, ratio_after >= reading.near_optimal),
             # no forward progress makes the drift NaN: that walk is not straight
-            "straight": bool(drift <= reading.straight),
+            "straight": straight,
+            # the paper's sentence is one claim: "straight with optimal speed"; a ratio
+            # above the straight reference can come from turning (README, issue 12)
+            "optimal_and_straight": _decided(ratio_after, straight
+                                             and ratio_after >= reading.near_optimal),
             "no_tumble": tumbled == 0 if math.isfinite(tumbled) else None,
             "legs_2_8_leave": bool(leg2 < others and leg8 < others)}
 
@@ -134,6 +141,8 @@ def claims(reading: ClaimReading = READING) -> list[Claim]:
               "near_optimal_broken"),
         Claim("legged", f"generation 200: straight (drift <= {r.straight} of the progress)",
               "straight"),
+        Claim("legged", "generation 200: straight with optimal speed (both rows above in "
+                        "the same seed: the paper's sentence)", "optimal_and_straight"),
         Claim("legged", "generation 200: the greedy trial does not tumble", "no_tumble"),
         Claim("legged", "legs 2 and 8 leave the cycle (fewer drives than the other working "
                         "legs' mean)", "legs_2_8_leave"),

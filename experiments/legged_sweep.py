@@ -50,7 +50,7 @@ from qdsega.io import read_csv, read_json, write_csv
 from qdsega.rundir import CONFIG, SUMMARY, RunDirError, check_writable, config_digest
 from qdsega.stats import bootstrap_interval, wilson_interval
 from qdsega.tasks.legged.config import PRESETS
-from qdsega.tasks.legged.task import legs_2_and_8_drives
+from qdsega.tasks.legged.task import drive_balance, legs_2_and_8_drives
 
 MAX_JOBS = 1024
 #: issue 13's bar: the mean ratio over generations 91-100 and 191-200, and the drift
@@ -175,6 +175,10 @@ def summarise_run(path: Path, preset: str, seed: int, *, policy: bool = True,
         episode = read_json(path / "episodes" / f"gen{last:03d}.json")
         leg2, leg8, others = legs_2_and_8_drives(episode["leg_states"], episode["broken_legs"])
         out.update({"drives_leg2": leg2, "drives_leg8": leg8, "drives_others_mean": others})
+        # why it turns, if it does: drivers a step on each side, and the steps that drive
+        left, right, driving = drive_balance(episode["leg_states"])
+        out.update({f"heading_{last}": float(end["heading_deg"]), "drivers_left": left,
+                    "drivers_right": right, "steps_driving": driving})
     if policy and last > before:  # what the reward asks of the last action set (ceiling.py)
         out[f"policy_{last}"], out[f"policy_drift_{last}"] = optimal_policy_columns(path)
     if "ceiling_ratio" in end:

@@ -184,16 +184,17 @@ def test_the_arm_claims_of_one_seed(tmp_path):
     assert row["again_at"] == ""
 
 
-def _fake_legged_run(path, ratios, lateral, tumbled, drives, before=3):
+def _fake_legged_run(path, ratios, lateral, tumbled, drives, before=3, heading=2.0):
     """A legged run's files as the report reads them: ratios per generation (bound 0.06 m),
-    the last generation's lateral progress, greedy tumble and leg states in which each leg
-    drives (1 -> 2) ``drives[leg]`` times."""
+    the last generation's lateral progress, heading and greedy tumble, and leg states in
+    which each leg drives (1 -> 2) ``drives[leg]`` times."""
     path.mkdir(parents=True)
     io.write_json(path / "config.json", {"experiment_config": {"generations_before": before},
                                          "preset": {"name": "selective"}, "seed": 0})
     io.write_csv(path / "metrics.csv", [
         {"generation": g, "distance_per_step": 0.06 * r, "lateral_per_step": lateral,
-         "optimal_distance_per_step": 0.06, "greedy_tumbled": tumbled}
+         "optimal_distance_per_step": 0.06, "greedy_tumbled": tumbled,
+         "heading_deg": heading}
         for g, r in enumerate(ratios, start=1)])
     states = [[1] * 12]
     for k in range(max(drives)):
@@ -213,11 +214,21 @@ def test_the_legged_claims_of_one_run(tmp_path):
     assert row["near_optimal_intact"] and row["near_optimal_broken"] and row["moves_broken"]
     assert row["drift"] == pytest.approx(0.003 / (0.06 * 0.92))
     assert row["straight"] and row["no_tumble"] and row["legs_2_8_leave"]
+    assert row["optimal_and_straight"] and row["heading_end"] == 2.0
+    # 10 steps, every other one drives: left legs 5, 7, 9, 11 in each of the 5 (2 a step),
+    # right 6, 10, 12 and 4 in all 5, 2 and 8 in the first (2.2 a step)
+    assert (row["drivers_left"], row["drivers_right"], row["steps_driving"]) == (2.0, 2.2, 0.5)
+    # as far as the optimum but drifting: optimal, not straight, so not the paper's sentence
+    _fake_legged_run(tmp_path / "c", [0.5, 0.95, 0.95, 0.2, 1.2, 1.2], 0.02, 0, drives)
+    row = report.legged_row(tmp_path / "c", report.ClaimReading(window=2))
+    assert row["near_optimal_broken"] and not row["straight"]
+    assert row["optimal_and_straight"] is False
     # drifting, tumbling, legs 2 and 8 driving like the others, not near the optimum
     _fake_legged_run(tmp_path / "b", [0.5, 0.8, 0.8, 0.0, 0.5, 0.5], 0.01, 1, [5] * 12)
     row = report.legged_row(tmp_path / "b", report.ClaimReading(window=2))
     assert not (row["near_optimal_intact"] or row["near_optimal_broken"] or row["moves_broken"]
-                or row["straight"] or row["no_tumble"] or row["legs_2_8_leave"])
+                or row["straight"] or row["no_tumble"] or row["legs_2_8_leave"]
+                or row["optimal_and_straight"])
 
 
 @pytest.mark.parametrize("args, expected", [

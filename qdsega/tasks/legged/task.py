@@ -256,3 +256,16 @@ def legs_2_and_8_drives(leg_states: np.ndarray, broken_legs: tuple[int, ...] | l
     others = [int(drives[leg - 1]) for leg in range(1, N_LEGS + 1)
               if leg not in broken_legs and leg not in (2, 8)]
     return int(drives[1]), int(drives[7]), float(np.mean(others)) if others else float("nan")
+
+
+def drive_balance(leg_states: np.ndarray) -> tuple[float, float, float]:
+    """``(left, right, driving)`` along ``(steps + 1, 12)`` states: the mean number of legs
+    of each side that drive (1 -> 2) in a step, and the share of steps in which any leg
+    drives. Unequal sides give a moment ((11), (13)): the gait turns; more steps driving
+    move the body in more steps (a foot's stroke a step in physics)."""
+    states = np.asarray(leg_states)
+    drives = (states[:-1] == 1) & (states[1:] == 2)  # (steps, 12)
+    left = np.array([leg_side(leg) == "left" for leg in range(1, N_LEGS + 1)])
+    per_step_left, per_step_right = drives[:, left].sum(axis=1), drives[:, ~left].sum(axis=1)
+    return (float(per_step_left.mean()), float(per_step_right.mean()),
+            float(np.mean(per_step_left + per_step_right > 0)))
