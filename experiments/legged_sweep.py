@@ -179,6 +179,12 @@ def summarise_run(path: Path, preset: str, seed: int, *, policy: bool = True,
         left, right, driving = drive_balance(episode["leg_states"])
         out.update({f"heading_{last}": float(end["heading_deg"]), "drivers_left": left,
                     "drivers_right": right, "steps_driving": driving})
+        # the path walked a step (the learner's track, turns included) over the optimum's
+        # distance a step: above the ratio where the gait turns, above 1 where it is faster
+        # than the (straight) optimum along its own path
+        track = np.asarray(episode["episode"]["env"], dtype=float)
+        path_per_step = float(np.hypot(*np.diff(track[:, :2], axis=0).T).mean())
+        out["path_ratio"] = path_per_step / float(end["optimal_distance_per_step"])
     if policy and last > before:  # what the reward asks of the last action set (ceiling.py)
         out[f"policy_{last}"], out[f"policy_drift_{last}"] = optimal_policy_columns(path)
     if "ceiling_ratio" in end:

@@ -201,8 +201,10 @@ def _fake_legged_run(path, ratios, lateral, tumbled, drives, before=3, heading=2
         states.append([2 if drives[leg] > k else 1 for leg in range(12)])
         states.append([1] * 12)
     (path / "episodes").mkdir()
+    # the track: 0.05 m a step in x, then as far across (a turned walk: sqrt 2 times)
+    env = [[0.05 * min(k, 5), 0.05 * max(k - 5, 0), 0.0] for k in range(len(states))]
     io.write_json(path / "episodes" / f"gen{len(ratios):03d}.json",
-                  {"leg_states": states, "broken_legs": [1, 3]})
+                  {"leg_states": states, "broken_legs": [1, 3], "episode": {"env": env}})
     io.write_json(path / "summary.json", {"finished": True})
 
 
@@ -218,6 +220,7 @@ def test_the_legged_claims_of_one_run(tmp_path):
     # 10 steps, every other one drives: left legs 5, 7, 9, 11 in each of the 5 (2 a step),
     # right 6, 10, 12 and 4 in all 5, 2 and 8 in the first (2.2 a step)
     assert (row["drivers_left"], row["drivers_right"], row["steps_driving"]) == (2.0, 2.2, 0.5)
+    assert row["path_ratio"] == pytest.approx(0.05 / 0.06)  # every step 0.05 m, either way
     # as far as the optimum but drifting: optimal, not straight, so not the paper's sentence
     _fake_legged_run(tmp_path / "c", [0.5, 0.95, 0.95, 0.2, 1.2, 1.2], 0.02, 0, drives)
     row = report.legged_row(tmp_path / "c", report.ClaimReading(window=2))
