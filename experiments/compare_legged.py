@@ -169,7 +169,10 @@ def transfer_markdown(rows: list[dict[str, Any]], *, policy: str = "Q-table (clo
                       ) -> str:
     """The transfer rows of one ``policy`` as two Markdown tables, one column per run: the
     distance per step (the step it stopped at in brackets) and the heading after the
-    episode; one row per (learned on, body, generation, evaluated on)."""
+    episode; one row per (learned on, body, generation, evaluated on), for the generations
+    every run of its kind (learned on, preset) recorded. A physics run also records every
+    generation whose cache disagreed, which would give a row per run; those stay in
+    ``transfer.csv``."""
     rows = [r for r in rows if r["policy"] == policy]
     runs = sorted({str(r["run"]) for r in rows})
     order = {"minimal": 0, "minimal_calibrated": 1, "physics": 2}
@@ -178,8 +181,13 @@ def transfer_markdown(rows: list[dict[str, Any]], *, policy: str = "Q-table (clo
         return (r["learned_on"], r["preset"], r["broken_legs"], int(r["generation"]),
                 r["evaluated_on"])
 
-    keys = sorted({key(r) for r in rows}, key=lambda k: (order.get(k[0], 9), *k[1:4],
-                                                          order.get(k[4], 9)))
+    kind_runs: dict[tuple, set[str]] = {}
+    key_runs: dict[tuple, set[str]] = {}
+    for r in rows:
+        kind_runs.setdefault((r["learned_on"], r["preset"]), set()).add(str(r["run"]))
+        key_runs.setdefault(key(r), set()).add(str(r["run"]))
+    keys = sorted((k for k, have in key_runs.items() if have == kind_runs[k[:2]]),
+                  key=lambda k: (order.get(k[0], 9), *k[1:4], order.get(k[4], 9)))
     cell = {(*key(r), str(r["run"])): r for r in rows}
 
     def table(fmt) -> list[str]:
@@ -196,7 +204,9 @@ def transfer_markdown(rows: list[dict[str, Any]], *, policy: str = "Q-table (clo
         stopped = int(r["stopped_at"])
         return f"{float(r['distance_per_step']):.3f}" + (f" ({stopped})" if stopped else "")
 
-    return "\n".join([f"Greedy distance per step [m] (the step it stopped at), {policy}:", "",
+    return "\n".join([f"Greedy distance per step [m] (the step it stopped at), {policy}; the "
+                      "generations every run of its kind recorded (all of them: "
+                      "`transfer.csv`):", "",
                       *table(distance), "",
                       f"Heading after the episode [deg], {policy}:", "",
                       *table(lambda r: f"{float(r['heading_deg']):+.0f}"), ""])

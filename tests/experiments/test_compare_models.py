@@ -163,3 +163,21 @@ def test_the_calibrated_minimal_model_is_a_named_choice_recorded_with_its_source
                          str(tmp_path / "no")])
     assert err.value.code == 2 and "--minimal-model" in capsys.readouterr().err
     assert not (tmp_path / "no").exists()
+
+
+def test_transfer_table_keeps_the_generations_every_run_of_its_kind_recorded():
+    from experiments.compare_legged import transfer_markdown
+
+    def row(run, learned_on, generation, distance):
+        return {"run": run, "learned_on": learned_on, "preset": "selective",
+                "broken_legs": "", "generation": generation, "evaluated_on": "physics",
+                "policy": "Q-table (closed loop)", "distance_per_step": distance,
+                "stopped_at": 0, "heading_deg": 0.0}
+
+    # two physics runs record 100; one also 37 (a disagreement); one minimal run records 50
+    rows = [row("p0", "physics", 100, 0.011), row("p1", "physics", 100, 0.012),
+            row("p1", "physics", 37, 0.013), row("m0", "minimal", 50, 0.014)]
+    table = transfer_markdown(rows)
+    assert "| physics (selective) | none | 100 | physics | - | 0.011 | 0.012 |" in table
+    assert "| minimal (selective) | none | 50 | physics | 0.014 | - | - |" in table
+    assert "0.013" not in table and "| 37 |" not in table
