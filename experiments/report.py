@@ -231,10 +231,27 @@ def _compare(out: Path) -> list[str]:
             lines.append("")
         transfer = summary.get("transfer") or []
         if transfer:
-            keys = list(dict.fromkeys(k for row in transfer for k in row))
-            lines += _table([{k: row.get(k, "") for k in keys} for row in transfer], keys)
+            lines += _transfer_table(transfer)
             lines.append("")
     return lines
+
+
+def _transfer_table(transfer: list[dict]) -> list[str]:
+    """``compare_models``' transfer rows as a table. Rows of single runs (a ``run`` key and
+    one measured value last, as the arm's) are pivoted to one column per run."""
+    keys = list(dict.fromkeys(k for row in transfer for k in row))
+    if "run" not in keys:
+        return _table([{k: row.get(k, "") for k in keys} for row in transfer], keys)
+    value = keys[-1]
+    ids = [k for k in keys if k not in ("run", value)]
+    runs = sorted({str(row["run"]) for row in transfer})
+    pivot: dict[tuple, dict] = {}
+    for row in transfer:
+        cells = pivot.setdefault(tuple(row.get(k, "") for k in ids),
+                                 dict(zip(ids, (row.get(k, "") for k in ids), strict=True)))
+        cells[str(row["run"])] = row[value]
+    rows = [{**cells, **{r: cells.get(r, "-") for r in runs}} for cells in pivot.values()]
+    return [f"{value}, one column per run:", "", *_table(rows, [*ids, *runs])]
 
 
 # -- the report ----------------------------------------------------------------------------

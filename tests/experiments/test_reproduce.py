@@ -345,3 +345,21 @@ def test_finished_runs_and_first_parts_get_no_task(tmp_path):
     assert not tasks.waiting  # the goal run's rest and the orbit run go at once
     assert sorted(k[0] for k, _, _ in client.submitted) == [
         "arm/physics/selective/goal/seed0", "arm/physics/selective/orbit/seed0"]
+
+
+def test_the_report_shows_each_comparison_single_runs_pivoted_to_columns(tmp_path):
+    # the arm's transfer rows are one per run; the legged robot's are already aggregated
+    arm_rows = [{"run": f"seed{s}", "case": "goal", "learned_on": "minimal", "generation": g,
+                 "evaluated_on": "physics", "greedy_success_rate": s / 10 + g / 1000}
+                for s in (0, 1) for g in (30, 50)]
+    legged_rows = [{"learned_on": "physics", "body": "broken", "evaluated_on": "minimal",
+                    "gaits": 5, "mean_distance_per_step": 0.0123}]
+    for robot, rows in (("arm", arm_rows), ("legged", legged_rows)):
+        (tmp_path / "compare" / robot).mkdir(parents=True)
+        io.write_json(tmp_path / "compare" / robot / "summary.json",
+                      {"transitions": 7, "transfer": rows})
+    lines = report._compare(tmp_path)
+    assert "| case | learned_on | generation | evaluated_on | seed0 | seed1 |" in lines
+    assert "| goal | minimal | 30 | physics | 0.030 | 0.130 |" in lines
+    assert "| goal | minimal | 50 | physics | 0.050 | 0.150 |" in lines
+    assert "| physics | broken | minimal | 5 | 0.012 |" in lines
