@@ -99,7 +99,7 @@ def legged_row(path: Path, reading: ClaimReading = READING) -> dict[str, Any]:
             "ratio_after": ratio_after, "drift": drift, "greedy_tumbled": tumbled,
             "heading_end": raw[f"heading_{last}"], "drivers_left": raw["drivers_left"],
             "drivers_right": raw["drivers_right"], "steps_driving": raw["steps_driving"],
-            "path_ratio": raw["path_ratio"],
+            "path_ratio": raw["path_ratio"], "return_ratio": raw["return_ratio"],
             "drives_leg2": leg2, "drives_leg8": leg8, "drives_others_mean": others,
             "near_optimal_intact": _decided(ratio_before, ratio_before >= reading.near_optimal),
             "moves_broken": _decided(ratio_first, ratio_first > 0),

@@ -152,7 +152,8 @@ def summarise_run(path: Path, preset: str, seed: int, *, policy: bool = True,
     rows = read_csv(path / "metrics.csv")
     by_gen = {int(r["generation"]): r for r in rows}
     last = max(by_gen)
-    before = int(read_json(path / CONFIG)["experiment_config"]["generations_before"])
+    config = read_json(path / CONFIG)
+    before = int(config["experiment_config"]["generations_before"])
     end = by_gen[last]
     forward = float(end["distance_per_step"])
     # drift of a trial that did not move forward is undefined: NaN, and the bar is not met
@@ -184,7 +185,11 @@ def summarise_run(path: Path, preset: str, seed: int, *, policy: bool = True,
         # than the (straight) optimum along its own path
         track = np.asarray(episode["episode"]["env"], dtype=float)
         path_per_step = float(np.hypot(*np.diff(track[:, :2], axis=0).T).mean())
-        out["path_ratio"] = path_per_step / float(end["optimal_distance_per_step"])
+        optimum = float(end["optimal_distance_per_step"])
+        out["path_ratio"] = path_per_step / optimum
+        # what the learner is paid for this gait against walking straight at the optimum:
+        # the discounted return of (17) over the trial, both from the start (issue 12)
+        out["return_ratio"] = _return_ratio(config, track, optimum)
     if policy and last > before:  # what the reward asks of the last action set (ceiling.py)
         out[f"policy_{last}"], out[f"policy_drift_{last}"] = optimal_policy_columns(path)
     if "ceiling_ratio" in end:
@@ -193,6 +198,21 @@ def summarise_run(path: Path, preset: str, seed: int, *, policy: bool = True,
             out[f"ceiling_{g}"] = float(value) if value != "" else float("nan")
             out[f"family_copies_{g}"] = by_gen[g]["family_copies"]
     return out
+
+
+def _return_ratio(config: dict, track: np.ndarray, optimum: float) -> float:
+    """The discounted return of (17) along ``track`` (the run's reward and gamma) over that
+    of a straight walk toward the light at ``optimum`` metres a step, as many steps."""
+    from qdsega.tasks.legged.config import LeggedConfig
+    from qdsega.tasks.legged.task import discounted_return, legged_params
+
+    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in config["legged"].items()}
+    params = legged_params(LeggedConfig(**fields))
+    gamma = float(config["qdsega"]["gamma"])
+    straight = np.zeros((len(track), 2))
+    straight[:, 0] = optimum * np.arange(len(track))
+    return (discounted_return(track, params, gamma)
+            / discounted_return(straight, params, gamma))
 
 
 def optimal_policy_columns(path: Path) -> tuple[float, float]:

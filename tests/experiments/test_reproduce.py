@@ -2,6 +2,7 @@
 hand, a killed sweep resumes to them, and its report is rebuilt from the runs' files."""
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -190,7 +191,8 @@ def _fake_legged_run(path, ratios, lateral, tumbled, drives, before=3, heading=2
     which each leg drives (1 -> 2) ``drives[leg]`` times."""
     path.mkdir(parents=True)
     io.write_json(path / "config.json", {"experiment_config": {"generations_before": before},
-                                         "preset": {"name": "selective"}, "seed": 0})
+                                         "preset": {"name": "selective"}, "seed": 0,
+                                         "legged": {}, "qdsega": {"gamma": 0.9}})
     io.write_csv(path / "metrics.csv", [
         {"generation": g, "distance_per_step": 0.06 * r, "lateral_per_step": lateral,
          "optimal_distance_per_step": 0.06, "greedy_tumbled": tumbled,
@@ -221,6 +223,16 @@ def test_the_legged_claims_of_one_run(tmp_path):
     # right 6, 10, 12 and 4 in all 5, 2 and 8 in the first (2.2 a step)
     assert (row["drivers_left"], row["drivers_right"], row["steps_driving"]) == (2.0, 2.2, 0.5)
     assert row["path_ratio"] == pytest.approx(0.05 / 0.06)  # every step 0.05 m, either way
+
+    # (17) by hand, the light 100 m ahead: 5 steps of 0.05 toward it, 5 across, against 10
+    # steps of 0.06 toward it, discounted by 0.9
+    def r(x0, y0, x1, y1):
+        return 100 * (math.hypot(100 - x0, y0) - math.hypot(100 - x1, y1)) - abs(y1 - y0)
+    track = [(0.05 * min(k, 5), 0.05 * max(k - 5, 0)) for k in range(11)]
+    steps = zip(track[:-1], track[1:], strict=True)
+    ours = sum(0.9 ** t * r(*a, *b) for t, (a, b) in enumerate(steps))
+    straight = sum(0.9 ** t * 100 * 0.06 for t in range(10))
+    assert row["return_ratio"] == pytest.approx(ours / straight, rel=1e-9)
     # as far as the optimum but drifting: optimal, not straight, so not the paper's sentence
     _fake_legged_run(tmp_path / "c", [0.5, 0.95, 0.95, 0.2, 1.2, 1.2], 0.02, 0, drives)
     row = report.legged_row(tmp_path / "c", report.ClaimReading(window=2))

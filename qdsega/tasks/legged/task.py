@@ -97,6 +97,16 @@ def step_reward(prm, x0, y0, x, y):
     return prm.reward_scale * (d0 - d1) - prm.lateral_weight * abs(y - y0)
 
 
+def discounted_return(track: np.ndarray, params: LeggedParams, gamma: float) -> float:
+    """The return sum_t gamma^t r(t) of reward (17) along a pose track ``(n + 1, >= 2)``
+    (x, y after each step, the first the start), as the learner weighs a trial from its
+    start; a tumble's penalty is not in it (the track is where the body went)."""
+    track = np.asarray(track, dtype=float)
+    rewards = [step_reward(params, a[0], a[1], b[0], b[1])
+               for a, b in zip(track[:-1], track[1:], strict=True)]
+    return float(sum(gamma ** t * r for t, r in enumerate(rewards)))
+
+
 class LeggedBackend(Protocol):
     """How the legged robot's steps are carried out (see the module docstring)."""
 
