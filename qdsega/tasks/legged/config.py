@@ -159,12 +159,6 @@ class LeggedPhysicsConfig:
     cached_max_tilt_deg: float = choice(
         2.5, "... and tilts less: the start moves a step's tilt by 0.2 deg at most (learned "
         "gaits), a cached step that tips 2.5 deg is a tumble, a continuous one at 4")
-    mirror_steps: bool = choice(
-        True, "a body whose broken legs are their own mirror image (the intact one) simulates "
-        "one step of each mirror pair (left and right legs swapped) and stores the other "
-        "mirrored (forward kept, left and turn negated): measured equal within 7e-17 m and 5e-16 "
-        "rad, same verdicts, in 1248 of 1248 steps (random, the optimal family, the recorded "
-        "learned gait; 402 that tumble); the intact phase is about half a run's steps")
     broken_fold_deg: float = choice(60.0, "a broken leg is folded up this far: out of the way")
     lower_agent_penalty: float = choice(-100.0, "a step the lower agents cannot finish ends "
                                         "the trial like a tumble")

@@ -33,7 +33,7 @@ from qdsega.sim.cache import TransitionCache, transition_key
 from qdsega.sim.models import compile_mjcf, mjcf_digest
 from qdsega.sim.rollout import STATE_SPEC
 from qdsega.subset import ClosedSubset
-from qdsega.tasks.legged.config import N_LEGS, LeggedConfig, LeggedPhysicsConfig
+from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.simulator import TransitionSimulator, body_delta, scene, torso_pose
 from qdsega.tasks.legged.task import LeggedParams, broken_mask, observe_bearing, step_reward
 
@@ -55,16 +55,6 @@ class LeggedPhysicsData(NamedTuple):
     steps: LeggedSteps
     params: LeggedParams
     lower_agent_penalty: float
-
-
-def mirror_permutation(broken_legs: tuple[int, ...]) -> np.ndarray | None:
-    """Leg indices ``(12,)`` of the left-right mirror image (legs 1 <-> 2, 3 <-> 4, ...: odd
-    legs are on the left; a leg state means the same on either side), or None where the
-    broken legs are not their own mirror image, so that the body has no such symmetry."""
-    image = np.arange(N_LEGS) ^ 1
-    if set(broken_legs) != {int(image[leg - 1]) + 1 for leg in broken_legs}:
-        return None
-    return image
 
 
 def transition_cache() -> TransitionCache:
@@ -115,9 +105,6 @@ class LeggedPhysics:
         self.simulator = TransitionSimulator(self.model, legged, self.config,
                                              broken_mask(self.broken_legs))
         self.cache = transition_cache()
-        #: leg index permutation of the left-right mirror, where the body has that symmetry
-        self.mirror = mirror_permutation(self.broken_legs) if self.config.mirror_steps else None
-        self.mirrored_steps = 0  # steps stored as the mirror image of a simulated one
         self.stances: dict[bytes, tuple[np.ndarray, bool]] = {}
         self._reference: dict[str, Any] | None = None
 
@@ -157,26 +144,12 @@ class LeggedPhysics:
         return float(local[0]), float(local[1])
 
     def steps(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[int]:
-        """Cache rows of the steps (before, after) in leg states 1-4, simulating new ones.
-
-        On a mirror-symmetric body only the *canonical* step of a mirror pair (the smaller
-        key) is simulated and the other is its mirror image, whichever was asked first, so
-        what is stored for a step does not depend on the order steps are met in (a resumed
-        run, with an empty cache, gets the same values)."""
+        """Cache rows of the steps (before, after) in leg states 1-4, simulating new ones."""
         keys = [transition_key(b, a) for b, a in pairs]
-        todo, mirrored = {}, {}
+        todo = {}
         for key, (b, a) in zip(keys, pairs, strict=True):
-            if key in self.cache.index or key in todo or key in mirrored:
-                continue
-            if self.mirror is not None:
-                image = (b[self.mirror], a[self.mirror])
-                image_key = transition_key(*image)
-                if image_key < key:
-                    mirrored[key] = image_key
-                    if image_key not in self.cache.index:
-                        todo.setdefault(image_key, image)
-                    continue
-            todo[key] = (b, a)
+            if key not in self.cache.index and key not in todo:
+                todo[key] = (b, a)
         if todo:
             self.rest([b for b, _ in todo.values()])
             run = {}  # in the order asked: the cache's rows must not follow the hash seed
@@ -189,15 +162,6 @@ class LeggedPhysics:
                     run[key] = (b, a)
             if run:
                 self._simulate(run)
-        if mirrored:
-            columns = self.cache.columns()
-            for key, image_key in mirrored.items():
-                row = self.cache.index[image_key]
-                forward, left, turn = columns["delta"][row]
-                self.cache.add(key, {"delta": (forward, -left, -turn),
-                                     "tumbled": columns["tumbled"][row],
-                                     "reason": columns["reason"][row]})
-            self.mirrored_steps += len(mirrored)
         return [self.cache.index[k] for k in keys]
 
     def _simulate(self, run: dict[bytes, tuple[np.ndarray, np.ndarray]]) -> None:
@@ -305,8 +269,7 @@ class LeggedPhysics:
             RECORD_EPISODE: not agrees,  # keep the gait that disagrees, to look at later
             **{f"cached_{k}": common[k] for k in ("distance_per_step", "lateral_per_step",
                                                  "heading_deg", "greedy_tumbled")},
-            "cached_steps": self.cache.n, "mirrored_steps": self.mirrored_steps,
-            "mj_steps": self.simulator.batch.mj_steps,
+            "cached_steps": self.cache.n, "mj_steps": self.simulator.batch.mj_steps,
             "physics_warnings": self.simulator.batch.failures,
             "lower_agent_failure_rate": stats.rate(Outcome.LOWER_AGENT_PENALTY),
             "diverged_steps": int(stats.reason_counts[int(LowerAgentReason.DIVERGED)]),

@@ -18,7 +18,7 @@ from qdsega.sim.cache import transition_key
 from qdsega.sim.models import model_dir
 from qdsega.sim.rollout import STATE_SPEC
 from qdsega.tasks.legged.config import N_LEGS, PRESETS, LeggedConfig, LeggedPhysicsConfig
-from qdsega.tasks.legged.physics import LeggedPhysics, mirror_permutation
+from qdsega.tasks.legged.physics import LeggedPhysics
 from qdsega.tasks.legged.reference import continuous_run, initial_stance, reached
 from qdsega.tasks.legged.simulator import (
     BROKEN_RGBA,
@@ -704,6 +704,29 @@ def test_a_step_is_the_same_at_any_heading(body, before, after, intact, broken):
         assert duration == pytest.approx(duration0, abs=1e-9)
 
 
+def test_the_mirror_image_of_a_step_is_the_mirror_image_of_its_simulation() -> None:
+    """A physical invariant of the intact body: left and right legs swapped (1 <-> 2,
+    3 <-> 4, ...; a leg state means the same on either side), a step moves the body as its
+    mirror image, forward kept, left and turn negated, and gets the same verdict. MuJoCo
+    keeps it to rounding (7e-17 m and 5e-16 rad over 1248 steps, 2026-12-21); an MJCF edit
+    that breaks the symmetry fails here."""
+    image = np.arange(N_LEGS) ^ 1
+    rng = np.random.default_rng(11)
+    pairs = list(zip(rng.integers(1, 5, (12, N_LEGS)), rng.integers(1, 5, (12, N_LEGS)),
+                     strict=True))
+    pairs += [(stance(), stance(3, 6)), (stance(3, 6), stance())]  # one leg a side drives
+    body = LeggedPhysics(CONFIG, evaluation_steps=STEPS)  # its own cache: a fresh one
+    rows = body.steps(pairs)
+    rows_mirrored = body.steps([(b[image], a[image]) for b, a in pairs])
+    steps = body.table()
+    assert steps.tumbled[rows].tolist() == steps.tumbled[rows_mirrored].tolist()
+    assert steps.reason[rows].tolist() == steps.reason[rows_mirrored].tolist()
+    assert 0 < int(steps.tumbled[rows].sum()) < len(rows)  # both verdicts occur
+    np.testing.assert_allclose(steps.delta[rows_mirrored], steps.delta[rows] * [1, -1, -1],
+                               rtol=0, atol=1e-12)
+    assert np.abs(steps.delta[rows][:, 1:]).max() > 1e-3  # sideways and turning steps
+
+
 @pytest.mark.parametrize("order", ["support_first", "lift_first"])
 def test_setpoints_from_kept_ramps_are_the_cosine_ramps_bit_for_bit(order, broken):
     # issue 15: the setpoints come from kept ramp columns, and results stay bit for bit
@@ -723,46 +746,3 @@ def test_setpoints_from_kept_ramps_are_the_cosine_ramps_bit_for_bit(order, broke
         want[:, sim.ctrl_lift] = cosine_ramp(l0, l1, t, plan.lift_start, plan.lift_time[None, :])
         assert np.array_equal(sim.control(b, a, n), want)
     assert sim._ramp_matrix.shape[0] < 600  # grown to the longest step asked, not per ramp
-
-
-def test_a_body_is_mirrored_only_where_its_broken_legs_are_their_own_mirror_image() -> None:
-    intact = mirror_permutation(())
-    assert intact.tolist() == [1, 0, 3, 2, 5, 4, 7, 6, 9, 8, 11, 10]  # 1 <-> 2, 3 <-> 4, ...
-    assert np.array_equal(mirror_permutation((5, 6)), intact)
-    assert mirror_permutation((1, 3)) is None and mirror_permutation((2,)) is None
-    assert mirror_permutation((1, 4)) is None
-
-
-def test_a_mirrored_step_is_the_mirror_image_of_its_simulation_whichever_comes_first(
-        ) -> None:
-    """Issue 15: of a mirror pair only the canonical step is simulated. The stored image
-    equals the direct simulation of the mirrored step (MuJoCo is symmetric to rounding:
-    1e-16 here), verdicts included, and the cache holds the same values whichever of the
-    two a run asks for first, so a resumed run (empty cache) gets the same steps."""
-    rng = np.random.default_rng(11)
-    image = mirror_permutation(())
-    pairs = [(b, a) for b, a in zip(rng.integers(1, 5, (12, N_LEGS)),
-                                    rng.integers(1, 5, (12, N_LEGS)), strict=True)]
-    pairs += [(stance(), stance(3, 6)), (stance(3, 6), stance())]  # drives one leg a side
-    mirrored = [(b[image], a[image]) for b, a in pairs]
-    n = len(pairs)
-    first, second = (LeggedPhysics(CONFIG, evaluation_steps=STEPS) for _ in range(2))
-    rows_first = first.steps(pairs + mirrored)
-    rows = second.steps(mirrored + pairs)
-    rows_second = rows[n:] + rows[:n]  # in the order pairs + mirrored
-    assert first.mirrored_steps == second.mirrored_steps == n  # none is its own image
-    a, b = first.table(), second.table()
-    for name in a._fields:
-        np.testing.assert_array_equal(getattr(a, name)[rows_first],
-                                      getattr(b, name)[rows_second])
-    direct = LeggedPhysics(CONFIG, config=LeggedPhysicsConfig(mirror_steps=False),
-                           evaluation_steps=STEPS)
-    rows_direct = direct.steps(pairs + mirrored)
-    d = direct.table()
-    assert d.tumbled[rows_direct].tolist() == a.tumbled[rows_first].tolist()
-    assert d.reason[rows_direct].tolist() == a.reason[rows_first].tolist()
-    assert 0 < int(a.tumbled[rows_first].sum()) < len(rows_first)  # both verdicts occur
-    np.testing.assert_allclose(a.delta[rows_first], d.delta[rows_direct], rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(a.delta[rows_first][n:],
-                                  a.delta[rows_first][:n] * [1.0, -1.0, -1.0])
-    assert np.abs(a.delta[rows_first][:, 1:]).max() > 1e-3  # a test that could fail
