@@ -200,14 +200,20 @@ def summarise_run(path: Path, preset: str, seed: int, *, policy: bool = True,
     return out
 
 
+def _legged_config(config: dict):
+    """The run's ``LeggedConfig`` from its ``config.json`` (which holds tuples as lists)."""
+    from qdsega.tasks.legged.config import LeggedConfig
+
+    return LeggedConfig(**{k: tuple(v) if isinstance(v, list) else v
+                           for k, v in config["legged"].items()})
+
+
 def _return_ratio(config: dict, track: np.ndarray, optimum: float) -> float:
     """The discounted return of (17) along ``track`` (the run's reward and gamma) over that
     of a straight walk toward the light at ``optimum`` metres a step, as many steps."""
-    from qdsega.tasks.legged.config import LeggedConfig
     from qdsega.tasks.legged.task import discounted_return, legged_params
 
-    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in config["legged"].items()}
-    params = legged_params(LeggedConfig(**fields))
+    params = legged_params(_legged_config(config))
     gamma = float(config["qdsega"]["gamma"])
     straight = np.zeros((len(track), 2))
     straight[:, 0] = optimum * np.arange(len(track))
@@ -223,17 +229,14 @@ def optimal_policy_columns(path: Path) -> tuple[float, float]:
     the model's moments are not whole units (e.g. the calibrated model)."""
     from qdsega.subset import build_closed_subset
     from qdsega.tasks.legged.ceiling import optimal_policy_trial
-    from qdsega.tasks.legged.config import LeggedConfig
     from qdsega.tasks.legged.task import LeggedTask
 
     unknown = float("nan"), float("nan")
     config = read_json(path / CONFIG)
-    legged_fields = {k: tuple(v) if isinstance(v, list) else v
-                     for k, v in config["legged"].items()}
     if config["experiment_config"]["minimal_model"] != "svinin":
         return unknown
     steps = int(config["qdsega"]["max_steps_per_trial"])
-    task = LeggedTask.minimal(LeggedConfig(**legged_fields),
+    task = LeggedTask.minimal(_legged_config(config),
                               tuple(config["experiment_config"]["broken_legs"]),
                               evaluation_steps=steps)
     with np.load(path / "checkpoint.npz") as saved:

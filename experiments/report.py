@@ -261,8 +261,8 @@ ARM_KEYS = ["seed", "gain_before", "goal_gain_after", "orbit_gain_after", "goal_
             "goal_turns_negative", "goal_positive_again"]
 LEGGED_KEYS = ["seed", "ratio_before", "ratio_first_after", "ratio_after", "drift",
                "heading_end", "path_ratio", "return_ratio", "drivers_left", "drivers_right",
-               "steps_driving",
-               "greedy_tumbled", "drives_leg2", "drives_leg8", "drives_others_mean"]
+               "steps_driving", "greedy_tumbled", "drives_leg2", "drives_leg8",
+               "drives_others_mean"]
 
 
 def write_report(out: Path, reading: ClaimReading = READING) -> Path:

@@ -714,7 +714,7 @@ def test_the_mirror_image_of_a_step_is_the_mirror_image_of_its_simulation() -> N
     rng = np.random.default_rng(11)
     pairs = list(zip(rng.integers(1, 5, (12, N_LEGS)), rng.integers(1, 5, (12, N_LEGS)),
                      strict=True))
-    pairs += [(stance(), stance(3, 6)), (stance(3, 6), stance())]  # one leg a side drives
+    pairs += [(stance(), stance(3, 6)), (stance(3, 6), stance())]  # a leg a side lifts, lands
     body = LeggedPhysics(CONFIG, evaluation_steps=STEPS)  # its own cache: a fresh one
     rows = body.steps(pairs)
     rows_mirrored = body.steps([(b[image], a[image]) for b, a in pairs])
