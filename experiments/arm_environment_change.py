@@ -134,7 +134,8 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
             return shadows[g > cfg.generations_before]
     record = run_record("arm_environment_change", cfg, preset, qd, cfg.seed,
                         arm_before=arm_before, arm_after=arm_after, physics=physics,
-                        minimal_model=minimal_model.describe())
+                        minimal_model=minimal_model.describe(),
+                        model_before=task_before.describe(), model_after=task_after.describe())
     return Run.with_change(
         before=task_before, after=task_after, generations_before=cfg.generations_before,
         n_generations=cfg.n_generations, out=out, record=record, qdsega=qd, ga=preset.ga,
@@ -148,7 +149,7 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
 #: what may differ between two runs that share their generations before the change: what
 #: the change is, and what is not a result (videos, package versions)
 AFTER_THE_CHANGE = {"experiment_config": {"case", "new_goal", "new_orbit", "video"},
-                    "arm_after": None, "versions": None}
+                    "arm_after": None, "model_after": None, "versions": None}
 
 
 def differs_before_change(a: dict, b: dict) -> list[str]:

@@ -2,6 +2,7 @@
 
 import mujoco
 import numpy as np
+import pytest
 
 from experiments import arm_environment_change as exp
 from qdsega.io import read_csv, read_json
@@ -89,3 +90,32 @@ def test_a_physics_run_with_tracking_servos(tmp_path):
                 for r in read_csv(tmp_path / name / "metrics.csv")]
 
     assert rows("tracking") != rows("ramp")
+
+
+def test_a_run_of_an_edited_model_is_not_resumed(tmp_path, monkeypatch, capsys):
+    # config.json holds the digest of the MJCF each arm compiles from: a run interrupted
+    # before the model changed is refused, not continued on another robot
+    from qdsega.tasks.arm import physics
+
+    out = tmp_path / "run"
+    args = ["--case", "goal", "--seed", "0", "--trials", "5", "--generations-before", "2",
+            "--generations-after", "1", "--backend", "physics", "--quiet", "--out", str(out)]
+    exp.main(args, stop_after=1)
+    config = read_json(out / "config.json")
+    before, after = config["model_before"]["mjcf_sha256"], config["model_after"]["mjcf_sha256"]
+    assert before != after  # the goal site moved
+
+    scene = physics.scene
+
+    def stiffer_servos(arm):
+        root = scene(arm)
+        root.find("default", "arm_motor").position.kp = 900
+        return root
+
+    monkeypatch.setattr(physics, "scene", stiffer_servos)
+    with pytest.raises(SystemExit) as err:
+        exp.main([*args, "--resume"])
+    assert err.value.code == 2
+    assert "another configuration" in capsys.readouterr().err
+    monkeypatch.undo()
+    assert exp.main([*args, "--resume"]) == 0  # the unedited model goes on

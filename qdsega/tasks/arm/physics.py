@@ -41,7 +41,7 @@ from qdsega.layered import (
     LowerAgentReason,
 )
 from qdsega.sim.cache import TransitionCache, transition_key
-from qdsega.sim.models import compile_mjcf, load_mjcf
+from qdsega.sim.models import compile_mjcf, load_mjcf, mjcf_digest
 from qdsega.sim.rollout import BatchRollout, Progress, saturated
 from qdsega.subset import ClosedSubset
 from qdsega.tasks.arm.config import ArmConfig, ArmPhysicsConfig
@@ -362,4 +362,6 @@ class ArmPhysics:
                          for j in range(tr.angles.shape[1])])
 
     def describe(self) -> dict[str, Any]:
-        return {}
+        # the run's config.json holds it, so that a run of an edited model is never
+        # resumed as one of today's
+        return {"mjcf_sha256": mjcf_digest(self.mjcf)}
