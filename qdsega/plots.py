@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")  # headless: never needs a display
 import matplotlib.pyplot as plt  # noqa: E402
@@ -82,11 +83,19 @@ def _draw_arm_record(ax: plt.Axes, record: dict) -> None:
                             alpha=0.3, label="goal"))
     poses = np.array(record["poses_xy"])
     phases = np.array(record["episode"]["env"])[:, 0]
-    colours = plt.cm.viridis(np.linspace(0, 1, len(poses)))
-    for k, (pose, phase, colour) in enumerate(zip(poses, phases, colours, strict=True)):
-        ax.plot(pose[:, 0], pose[:, 1], "-o", ms=2, lw=2, color=colour, label=f"step {k}")
+    # the step is the colour, read off a colour bar: a legend entry a step (up to the trial's
+    # length) covered the plot and took most of the figure's drawing time
+    steps = matplotlib.colors.Normalize(0, max(len(poses) - 1, 1))
+    for k, (pose, phase) in enumerate(zip(poses, phases, strict=True)):
+        colour = plt.cm.viridis(steps(k))
+        ax.plot(pose[:, 0], pose[:, 1], "-o", ms=2, lw=2, color=colour)
         ox, oy = cx + env["orbit_radius"] * np.cos(phase), cy + env["orbit_radius"] * np.sin(phase)
         ax.add_patch(plt.Circle((ox, oy), env["obstacle_radius"], color=colour, alpha=0.35))
+    bar = ax.figure.colorbar(matplotlib.cm.ScalarMappable(steps, plt.cm.viridis), ax=ax,
+                             fraction=0.04, pad=0.02)
+    bar.set_label("step: the pose, and the obstacle where it ended", fontsize=7)
+    bar.ax.yaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
+    bar.ax.tick_params(labelsize=7)
     ax.set_aspect("equal")
     (x0, x1), (y0, y1) = _arm_limits(env, poses)
     ax.set_xlim(x0, x1)
