@@ -82,9 +82,12 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
     minimal_model = pick_minimal_model(MINIMAL_MODELS, cfg.minimal_model, backend=cfg.backend)
     legged = minimal_model.apply(preset.legged)
     check_can_stand(legged, cfg.broken_legs)  # a side without a leg, or no standing stance
+    if cfg.backend != "physics" and preset.physics != LeggedPhysicsConfig():
+        raise ValueError("the physics section sets the MuJoCo backend: overrides of it need "
+                         "--backend physics")
     physics = None
     if cfg.backend == "physics":
-        physics = LeggedPhysicsConfig()
+        physics = preset.physics
 
         def make(legs):
             return LeggedTask.physics(legged, legs, physics,

@@ -190,6 +190,9 @@ class LeggedPreset:
     ga: GAConfig
     legged: LeggedConfig
     reasons: dict[str, str]
+    #: the MuJoCo backend's settings (used with ``--backend physics`` only); every preset
+    #: keeps the defaults, a variant changes them with ``--override physics.FIELD=VALUE``
+    physics: LeggedPhysicsConfig = LeggedPhysicsConfig()
 
 
 _PAPER_QDSEGA = QDSEGAConfig(trials_per_generation=10_000, max_steps_per_trial=30, p=0.5,

@@ -746,3 +746,34 @@ def test_setpoints_from_kept_ramps_are_the_cosine_ramps_bit_for_bit(order, broke
         want[:, sim.ctrl_lift] = cosine_ramp(l0, l1, t, plan.lift_start, plan.lift_time[None, :])
         assert np.array_equal(sim.control(b, a, n), want)
     assert sim._ramp_matrix.shape[0] < 600  # grown to the longest step asked, not per ramp
+
+
+def test_an_override_of_the_physics_section_reaches_the_backend(tmp_path, monkeypatch,
+                                                                capsys) -> None:
+    from experiments import legged_leg_failure as exp
+    from qdsega.tasks.legged.task import LeggedTask
+
+    built = []
+
+    def physics(legged, legs, config, *, evaluation_steps):
+        built.append(config)  # the minimal model stands in: no reference search
+        return LeggedTask.minimal(legged, legs, evaluation_steps=evaluation_steps)
+
+    monkeypatch.setattr(LeggedTask, "physics", staticmethod(physics))
+    out = tmp_path / "run"
+    args = exp.parser().parse_args(["--backend", "physics", "--out", str(out),
+                                    "--override", "physics.swing_time_s=0.15"])
+    cfg = exp.config_from_args(args)
+    run = exp.build_run(cfg, out)
+    assert cfg.preset == "paper+physics.swing_time_s=0.15"
+    assert [c.swing_time_s for c in built] == [0.15, 0.15]  # the intact and broken bodies
+    assert built[0] == dataclasses.replace(LeggedPhysicsConfig(), swing_time_s=0.15)
+    assert run.record["physics"]["swing_time_s"] == 0.15
+    assert run.record["preset"]["reasons"]["physics.swing_time_s"].startswith("--override")
+    # the minimal backend has no physics to change: one line, nothing written
+    with pytest.raises(SystemExit) as err:
+        exp.main(["--out", str(tmp_path / "minimal"), "--override", "physics.swing_time_s=0.15"])
+    assert err.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "--backend physics" in lines[0]
+    assert not (tmp_path / "minimal").exists()
