@@ -102,11 +102,16 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
     if cfg.shadow and cfg.backend != "physics":
         raise ValueError("--shadow runs the minimal model beside physics: it needs --backend "
                          "physics")
+    if cfg.backend != "physics" and preset.physics != ArmPhysicsConfig():
+        raise ValueError("the physics section sets the MuJoCo backend: overrides of it need "
+                         "--backend physics")
     physics = None
     if cfg.backend == "physics":
         from qdsega.tasks.arm.physics import transition_cache
 
-        physics = ArmPhysicsConfig(servo_profile=cfg.servo_profile)
+        physics = preset.physics
+        if cfg.servo_profile != "ramp":  # --servo-profile tracking: physics.servo_profile
+            physics = dataclasses.replace(physics, servo_profile=cfg.servo_profile)
         cache = transition_cache(arm_before.n_links)  # moves do not depend on goal or orbit
 
         def make(arm):

@@ -119,3 +119,23 @@ def test_a_run_of_an_edited_model_is_not_resumed(tmp_path, monkeypatch, capsys):
     assert "another configuration" in capsys.readouterr().err
     monkeypatch.undo()
     assert exp.main([*args, "--resume"]) == 0  # the unedited model goes on
+
+
+def test_an_override_of_the_physics_section_reaches_the_backend(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = exp.parser().parse_args(["--case", "goal", "--backend", "physics", "--out", str(out),
+                                    "--override", "physics.tolerance_deg=0.4"])
+    cfg = exp.config_from_args(args)
+    run = exp.build_run(cfg, out)
+    assert cfg.preset == "paper+physics.tolerance_deg=0.4"
+    assert run.task_for(1).backend.config.tolerance_deg == 0.4
+    assert run.task_for(31).backend.config.tolerance_deg == 0.4
+    assert run.record["physics"]["tolerance_deg"] == 0.4
+    # the minimal backend has no physics to change: one line, nothing written
+    with pytest.raises(SystemExit) as err:
+        exp.main(["--case", "goal", "--backend", "minimal", "--out", str(tmp_path / "minimal"),
+                  "--override", "physics.tolerance_deg=0.4"])
+    assert err.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "--backend physics" in lines[0]
+    assert not (tmp_path / "minimal").exists()

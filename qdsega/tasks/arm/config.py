@@ -154,6 +154,9 @@ class ArmPreset:
     ga: GAConfig
     arm: ArmConfig
     reasons: dict[str, str]  # "section.field" -> why this preset sets it so
+    #: the MuJoCo backend's settings (used with ``--backend physics`` only); every preset
+    #: keeps the defaults, a variant changes them with ``--override physics.FIELD=VALUE``
+    physics: ArmPhysicsConfig = ArmPhysicsConfig()
 
 
 _PAPER_REASONS = {
