@@ -12,6 +12,9 @@ generation's greedy gait is also run continuously (``metrics``).
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import json
 import math
 from typing import Any, NamedTuple
 
@@ -44,6 +47,13 @@ class LeggedSteps(NamedTuple):
     delta: np.ndarray  # (n_steps, 3) body-frame forward, left [m] and turn [rad]
     tumbled: np.ndarray  # (n_steps,)
     reason: np.ndarray  # (n_steps,) the lower agents' answer
+
+
+#: the reference gaits measured in this process, by everything one depends on (the model,
+#: the lower agents' and tumble rules, the body, the trial's length): a deterministic
+#: measurement (a step's result does not depend on its batch, tested), so a second run of
+#: the same body in one process (a sweep's worker, a test) does not measure it again
+_REFERENCES: dict[str, dict[str, Any]] = {}
 
 
 class LeggedPhysicsData(NamedTuple):
@@ -227,11 +237,19 @@ class LeggedPhysics:
 
     def reference(self) -> dict[str, Any]:
         """The physics reference gait of this body (``qdsega.tasks.legged.reference``),
-        measured once on first use."""
+        measured once on first use, and once a process for the same model, settings and
+        body (``_REFERENCES``)."""
         if self._reference is None:
             from qdsega.tasks.legged.reference import reference_gait
 
-            self._reference = reference_gait(self)
+            key = json.dumps({"mjcf_sha256": mjcf_digest(self.mjcf),
+                              "physics": dataclasses.asdict(self.config),
+                              "legged": dataclasses.asdict(self.legged),
+                              "broken_legs": self.broken_legs,
+                              "evaluation_steps": self.evaluation_steps}, sort_keys=True)
+            if key not in _REFERENCES:
+                _REFERENCES[key] = reference_gait(self)
+            self._reference = copy.deepcopy(_REFERENCES[key])
         return self._reference
 
     def optimal_distance_per_step(self) -> float:

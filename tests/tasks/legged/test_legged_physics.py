@@ -372,6 +372,31 @@ def test_reference_gait_walks_the_intact_body_near_the_minimal_optimum(
     assert abs(cont["poses"][-1, 0] - ref["poses"][-1, 0]) < 0.01 * ref["poses"][-1, 0]
 
 
+def test_a_reference_is_measured_once_a_process_for_the_same_body(intact: LeggedPhysics,
+                                                                  monkeypatch) -> None:
+    ref = intact.reference()
+    again = LeggedPhysics(CONFIG, evaluation_steps=STEPS)
+    assert again.reference()["distance_per_step"] == ref["distance_per_step"]
+    np.testing.assert_array_equal(again.reference()["targets"], ref["targets"])
+    assert again.simulator.batch.mj_steps == 0  # nothing simulated: it was measured before
+    again.reference()["targets"][:] = 0  # each run has its own copy
+    assert LeggedPhysics(CONFIG, evaluation_steps=STEPS).reference()["targets"].all()
+    # what the key holds: the same body measures once, anything it depends on anew
+    import qdsega.tasks.legged.physics as physics_module
+    import qdsega.tasks.legged.reference as reference_module
+
+    measured = []
+    monkeypatch.setattr(physics_module, "_REFERENCES", {})
+    monkeypatch.setattr(reference_module, "reference_gait",
+                        lambda physics: measured.append(physics) or {"n": len(measured)})
+    slower = dataclasses.replace(LeggedPhysicsConfig(), swing_time_s=0.25)
+    bodies = [((), None, STEPS), ((), None, STEPS), ((), slower, STEPS), ((1, 3), None, STEPS),
+              ((), None, 20)]
+    got = [LeggedPhysics(CONFIG, legs, config, evaluation_steps=n).reference()["n"]
+           for legs, config, n in bodies]
+    assert got == [1, 1, 2, 3, 4]
+
+
 def test_broken_reference_is_a_measured_gait_that_walks_continuously(
         broken: LeggedPhysics) -> None:
     ref = broken.reference()
