@@ -7,6 +7,8 @@ The robot-agnostic core (``config``, ``ga``, ``subset``, ``qlearning``, ``fitnes
 import os
 import sys
 
+from qdsega import numba_cache
+
 __version__ = "0.1.0"
 
 # mujoco chooses its renderer's OpenGL backend from MUJOCO_GL when it is first imported, and
@@ -15,3 +17,8 @@ __version__ = "0.1.0"
 # mujoco. Linux only: elsewhere mujoco refuses "egl".
 if sys.platform.startswith("linux"):
     os.environ.setdefault("MUJOCO_GL", "egl")
+
+# numba's cache keyed on every source of the package, so that an edited callee in another
+# file is never run from a stale cache (``qdsega.numba_cache``); before any module of this
+# package compiles a function
+numba_cache.isolate()
