@@ -84,7 +84,7 @@ def _draw_arm_record(ax: plt.Axes, record: dict) -> None:
     poses = np.array(record["poses_xy"])
     phases = np.array(record["episode"]["env"])[:, 0]
     # the step is the colour, read off a colour bar: a legend entry a step (up to the trial's
-    # length) covered the plot and took most of the figure's drawing time
+    # length) covered the plot
     steps = matplotlib.colors.Normalize(0, max(len(poses) - 1, 1))
     for k, (pose, phase) in enumerate(zip(poses, phases, strict=True)):
         colour = plt.cm.viridis(steps(k))
