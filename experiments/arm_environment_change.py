@@ -23,6 +23,7 @@ from qdsega.cli import (
     add_override_argument,
     add_schedule_arguments,
     apply_overrides,
+    check_physics_section,
     fail,
     float_tuple,
     out_dir,
@@ -39,7 +40,6 @@ from qdsega.tasks.arm.config import (
     MINIMAL_MODELS,
     PRESETS,
     ArmConfig,
-    ArmPhysicsConfig,
 )
 from qdsega.tasks.arm.task import ArmTask, check_feasible
 
@@ -102,9 +102,7 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
     if cfg.shadow and cfg.backend != "physics":
         raise ValueError("--shadow runs the minimal model beside physics: it needs --backend "
                          "physics")
-    if cfg.backend != "physics" and preset.physics != ArmPhysicsConfig():
-        raise ValueError("the physics section sets the MuJoCo backend: overrides of it need "
-                         "--backend physics")
+    check_physics_section(preset, cfg.backend)
     physics = None
     if cfg.backend == "physics":
         from qdsega.tasks.arm.physics import transition_cache

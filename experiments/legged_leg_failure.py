@@ -23,6 +23,7 @@ from qdsega.cli import (
     add_override_argument,
     add_schedule_arguments,
     apply_overrides,
+    check_physics_section,
     fail,
     out_dir,
     print_configuration,
@@ -37,7 +38,6 @@ from qdsega.tasks.legged.config import (
     DEFAULT_PRESET,
     MINIMAL_MODELS,
     PRESETS,
-    LeggedPhysicsConfig,
     parse_legs,
 )
 from qdsega.tasks.legged.stance import check_can_stand
@@ -82,9 +82,7 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
     minimal_model = pick_minimal_model(MINIMAL_MODELS, cfg.minimal_model, backend=cfg.backend)
     legged = minimal_model.apply(preset.legged)
     check_can_stand(legged, cfg.broken_legs)  # a side without a leg, or no standing stance
-    if cfg.backend != "physics" and preset.physics != LeggedPhysicsConfig():
-        raise ValueError("the physics section sets the MuJoCo backend: overrides of it need "
-                         "--backend physics")
+    check_physics_section(preset, cfg.backend)
     physics = None
     if cfg.backend == "physics":
         physics = preset.physics

@@ -158,6 +158,18 @@ def apply_overrides(presets: dict[str, Any], name: str, overrides: list[str]) ->
     return variant.name
 
 
+def check_physics_section(preset: Any, backend: str) -> None:
+    """A preset's ``physics`` section (``--override physics.FIELD=VALUE``) sets the MuJoCo
+    backend: changed on another backend, it would change nothing.
+
+    Raises:
+        ValueError: the section differs from its defaults and ``backend`` is not physics.
+    """
+    if backend != "physics" and preset.physics != type(preset.physics)():
+        raise ValueError("the physics section sets the MuJoCo backend: overrides of it need "
+                         "--backend physics")
+
+
 def out_dir(text: str) -> Path:
     """An argparse type: a run directory; the empty string is refused (it would mean '.')."""
     if not text.strip():
