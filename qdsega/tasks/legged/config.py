@@ -163,6 +163,17 @@ class LeggedPhysicsConfig:
     lower_agent_penalty: float = choice(-100.0, "a step the lower agents cannot finish ends "
                                         "the trial like a tumble")
     nthread: int = choice(2, "threads a batch of steps runs on: the machine's 2 cores")
+    reference_search_physics: int = choice(
+        128, "the search's candidates run in MuJoCo on cached steps, best screened first "
+        "(search.search_reference): 128 of legs 1, 3's 86 k all stand")
+    reference_search_continuous: int = choice(
+        16, "... of which the farthest this many are run continuously (as the family's 4)")
+    reference_climb_iterations: int = choice(
+        100, "at most this many improving moves of the reference's hill climb over periodic "
+        "gaits (search.climb_reference): the intact body and legs 1, 3 stop after 6-10")
+    reference_climb_continuous: int = choice(
+        16, "the farthest this many gaits the climb met on cached steps are run "
+        "continuously; the reference is the farthest there")
     check_every_steps: int = choice(
         25, "physics steps (100 ms) between checks of whether a step's verdict is known: "
         "half the learning's new steps fall, most within 80 ms; a check costs ~0.3 ms. "

@@ -51,37 +51,51 @@ def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
     """The physics reference speed of this body: the farthest gait found that walks in
     MuJoCo, run as one continuous simulation (``kind`` "measured").
 
-    Two sources: the minimal model's balanced optimal family (``gait.balanced_gaits``)
-    chained on cached steps from the initial stance, and the wider search of periodic gaits
-    (``search.search_reference``). The farthest standing ones (the family's 4, the
-    search's 16) are run continuously (``farthest_walking``); the reference is the one that
-    goes farthest there without a tumble or a lower-agent failure, and says where it came
-    from (``source``). The minimal model's bound for this body stays beside
-    it (``minimal_distance_per_step``, an upper bound: the minimal model's step grows with
-    the number of drivers, a foot's stroke does not).
+    Three sources, each judged by one continuous simulation of its farthest gaits on
+    cached steps (``farthest_walking``): the minimal model's balanced optimal family
+    (``gait.balanced_gaits``, its 4 farthest), the wider search of periodic gaits
+    (``search.search_reference``), and a hill climb over periodic gaits in physics
+    (``search.climb_reference``) from the better of those two and from the intact body's
+    minimal optimum with this body's broken legs held (a gait that drives in every step).
+    The reference is the farthest there without a tumble or a lower-agent failure, and says
+    where it came from (``source``). The minimal model's bound for this body stays beside
+    it (``minimal_distance_per_step``): in physics it is no bound, as the minimal model's
+    step grows with the number of drivers and a foot's stroke does not (legs 1, 3 broken:
+    0.040 m in the minimal model, ~0.053 m found in physics).
 
     Raises:
         ValueError: no gait found stands in physics (the command line says so in a line).
     """
-    from qdsega.tasks.legged.gait import balanced_gaits
-    from qdsega.tasks.legged.search import search_reference
+    from qdsega.tasks.legged.gait import balanced_gaits, scripted_gait
+    from qdsega.tasks.legged.search import climb_reference, search_reference
     from qdsega.tasks.legged.task import LeggedTask
 
+    cfg = physics.config
     n = physics.evaluation_steps
     minimal = LeggedTask.minimal(physics.legged, physics.broken_legs, evaluation_steps=n)
     bound = minimal.optimal_distance_per_step()
     family = [reached(physics, targets) for _, targets in balanced_gaits(minimal, n)]
     found, standing = farthest_walking(physics, family, 4)
     best = None if found is None else (family[found[0]], found[1]["poses"])
-    search = search_reference(physics)
-    ref: dict[str, Any] = {
-        "kind": "measured", "minimal_distance_per_step": bound, "family_size": len(family),
-        "family_fallen": len(family) - standing,
-        "search": {k: v for k, v in search.items() if k not in ("targets", "poses")}}
+    search = search_reference(physics, n_physics=cfg.reference_search_physics,
+                              n_continuous=cfg.reference_search_continuous)
     source = "minimal optimal family"
     if search["targets"] is not None and (best is None or search["poses"][-1, 0] >
                                           best[1][-1, 0]):
         best, source = (search["targets"], search["poses"]), "search"
+    intact = reached(physics, scripted_gait(LeggedTask.minimal(physics.legged, (),
+                                                               evaluation_steps=n)))
+    starts = [intact] if best is None or np.array_equal(best[0], intact) else [best[0], intact]
+    climb = climb_reference(physics, starts, max_iterations=cfg.reference_climb_iterations,
+                            n_continuous=cfg.reference_climb_continuous)
+    if climb["targets"] is not None and (best is None or climb["poses"][-1, 0] >
+                                         best[1][-1, 0]):
+        best, source = (climb["targets"], climb["poses"]), "climb"
+    ref: dict[str, Any] = {
+        "kind": "measured", "minimal_distance_per_step": bound, "family_size": len(family),
+        "family_fallen": len(family) - standing,
+        "search": {k: v for k, v in search.items() if k not in ("targets", "poses")},
+        "climb": {k: v for k, v in climb.items() if k not in ("targets", "poses")}}
     if best is None:
         raise ValueError(f"no gait found stands in physics with legs "
                          f"{', '.join(map(str, physics.broken_legs)) or 'none'} broken: this "

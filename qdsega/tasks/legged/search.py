@@ -22,7 +22,18 @@ third. Because all of them are equal in the minimal model, the candidates are ra
 geometric screen of what physics checks (the support margin of the centre of mass in the
 feet that are down while the body moves, ``support_margins``), and the best ``n_physics``
 of them are run in MuJoCo: first on cached steps, then the standing ones as one continuous
-simulation. The reference is the one that walks farthest continuously without a tumble.
+simulation.
+
+That family is still too narrow (issue 12): a gait that learning found with legs 1, 3 broken
+walked 1.43 times its best. It drove in every step, with two left drivers against one right
+in one step of three, a leg held down in place and a leg that landed without driving; in
+MuJoCo a step moves the body about one stroke whatever its number of drivers. So the
+reference also comes from a hill climb over periodic gaits in physics
+(``climb_reference``): every working leg follows any sequence of period 3 or 2
+(``leg_sequences``), a move changes one leg's sequence or swaps two legs', and the climb
+takes the move that walks farthest on cached steps until none is farther. The reference is
+the one that walks farthest continuously without a tumble, of everything found; a climb
+finds a local optimum, so it is a lower bound on the body's optimum.
 """
 
 from __future__ import annotations
@@ -41,6 +52,10 @@ from qdsega.tasks.legged.task import LeggedTask, foot_positions
 UP, HOLD0, HOLD1 = 3, 4, 5  # roles 0-2 are the cycle's phase groups
 BROKEN = -1
 PERIOD = 6  # the cycle's 3 and the holders' 2
+#: the climb's score of a gait that falls: where it stopped [m] less this for each step of
+#: the trial it did not walk, so that one that walks longer is always better (a trial
+#: walks < 2 m)
+FALL_COST_M = 10.0
 
 
 def side_roles(n_legs: int, n_cycling: int) -> np.ndarray:
@@ -181,5 +196,127 @@ def search_reference(physics: Any, *, n_physics: int = 128, n_continuous: int = 
     end = run["poses"][-1]
     return {**out, "targets": chosen[k], "roles": roles[order[k]].tolist(),
             "screen_margin": float(margins[order[k]]), "poses": run["poses"],
+            "distance_per_step": float(end[0]) / n, "lateral_per_step": float(end[1]) / n,
+            "heading_deg": float(np.degrees(end[2]))}
+
+
+def leg_sequences() -> np.ndarray:
+    """A leg's periodic sequences of desired states in the climb, ``(76, PERIOD)`` (1-4):
+    every sequence of period 3 (the cycle's: drive, lift, return, and also the return
+    through state 3, a lander 4 -> 3 -> 2, a leg held down ...) and of period 2 (the
+    holders'), over one ``PERIOD``; a constant one once."""
+    three = {tuple(s) * 2 for s in itertools.product(range(1, 5), repeat=3)}
+    two = {tuple(s) * 3 for s in itertools.product(range(1, 5), repeat=2)}
+    return np.array(sorted(three | two), dtype=np.int64)
+
+
+def periodic(period: np.ndarray, n_steps: int) -> np.ndarray:
+    """The gait ``(n_steps, 12)`` that repeats ``period`` ``(PERIOD, 12)``."""
+    return np.tile(period, (n_steps // len(period) + 1, 1))[:n_steps]
+
+
+def _neighbours(period: np.ndarray, working: list[int], sequences: np.ndarray) -> np.ndarray:
+    """Every gait ``(k, PERIOD, 12)`` one move from ``period``: a working leg's sequence
+    replaced by another, or two working legs' sequences swapped."""
+    out = []
+    for leg in working:
+        for seq in sequences:
+            if not np.array_equal(seq, period[:, leg]):
+                moved = period.copy()
+                moved[:, leg] = seq
+                out.append(moved)
+    for a, b in itertools.combinations(working, 2):
+        if not np.array_equal(period[:, a], period[:, b]):
+            moved = period.copy()
+            moved[:, [a, b]] = period[:, [b, a]]
+            out.append(moved)
+    return np.array(out, dtype=np.int64).reshape(-1, PERIOD, N_LEGS)
+
+
+def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: int,
+                    n_continuous: int) -> dict[str, Any]:
+    """Hill climbing over periodic gaits in physics: the farthest gait found that walks.
+
+    ``physics`` is a ``LeggedPhysics``; ``starts`` are gaits ``(n, 12)`` (reached desired
+    states 1-4) that repeat with ``PERIOD``. From each start, every gait one move away
+    (``_neighbours``: any leg's sequence of ``leg_sequences``, or two legs swapped) that
+    passes the support screen (``support_margins`` > 0, or above the current gait's if that
+    is below 0) is chained on cached steps (its distinct steps simulated as one batch) over
+    the trial's ``n`` steps from the initial stance; the best of them becomes the current
+    gait while it beats it, at most ``max_iterations`` times: the farthest after ``n``
+    steps, and of gaits that fall, the one that walks longest (``FALL_COST_M``). Of every
+    gait met, the ``n_continuous`` farthest that stand on cached steps are run continuously
+    (``reference.farthest_walking``).
+    Deterministic: the moves are tried in a fixed order, ties go to the first.
+
+    Returns the farthest that walks continuously (``targets``, ``poses``,
+    ``distance_per_step``, ...; ``targets`` None when none does) with the climb's counts.
+
+    Raises:
+        ValueError: a start does not repeat with ``PERIOD``.
+    """
+    from qdsega.tasks.legged.reference import farthest_walking, initial_stance, reached
+
+    n = physics.evaluation_steps
+    task = LeggedTask.minimal(physics.legged, physics.broken_legs, evaluation_steps=n)
+    working = [leg for leg in range(N_LEGS) if not task.broken[leg]]
+    sequences = leg_sequences()
+    com = physics.com_offset()
+    start = initial_stance(physics)
+    met: dict[bytes, tuple[float, np.ndarray, bool]] = {}  # every gait chained: score, stands
+
+    def chained(periods: np.ndarray) -> np.ndarray:
+        gaits = [reached(physics, periodic(p, PERIOD + 1)) for p in periods]
+        pairs = []
+        for legs in gaits:
+            pairs.extend(zip(np.vstack([start, legs[:PERIOD]]), legs, strict=True))
+        physics.steps(pairs)  # every new step of the batch at once
+        out = np.empty(len(periods))
+        for i, p in enumerate(periods):
+            key = p.tobytes()
+            if key not in met:
+                run = physics.chain(reached(physics, periodic(p, n)), start)
+                stop = run["stopped_at"]
+                met[key] = (float(run["poses"][-1, 0]) - (0.0 if stop is None else
+                                                          FALL_COST_M * (n + 1 - stop)),
+                            p, stop is None)
+            out[i] = met[key][0]
+        return out
+
+    iterations = 0
+    for first in starts:
+        period = np.asarray(first[:PERIOD], dtype=np.int64)
+        if not np.array_equal(periodic(period, len(first)), first):
+            raise ValueError(f"a start of the climb must repeat every {PERIOD} steps")
+        current = chained(period[None])[0]
+        for _ in range(max_iterations):
+            moves = _neighbours(period, working, sequences)
+            margins = support_margins(task, np.array([periodic(m, PERIOD + 1) for m in moves]),
+                                      com=com)
+            # the screen: a gait that keeps the centre inside the feet that carry it, or
+            # one closer to that than a start that does not (it may fall anyway)
+            margin = support_margins(task, periodic(period, PERIOD + 1)[None], com=com)[0]
+            moves = moves[margins > min(0.0, margin)]
+            if not len(moves):
+                break
+            x = chained(moves)
+            k = int(np.argmax(x))
+            if not x[k] > current:
+                break
+            period, current = moves[k], x[k]
+            iterations += 1
+    ranked = sorted((v for v in met.values() if v[2]), key=lambda v: -v[0])
+    gaits = [reached(physics, periodic(p, n)) for _, p, _ in ranked[:n_continuous]]
+    best, _ = farthest_walking(physics, gaits, n_continuous)
+    out: dict[str, Any] = {"starts": len(starts), "moves": iterations, "chained": len(met),
+                           "stand_cached": len(ranked),
+                           "run_continuously": min(len(ranked), n_continuous)}
+    if best is None:
+        return {**out, "targets": None}
+    k, run = best
+    end = run["poses"][-1]
+    return {**out, "targets": gaits[k], "poses": run["poses"],
+            # each leg's desired states over one period, legs 1-12 (config.json's record)
+            "period": gaits[k][:PERIOD].T.tolist(),
             "distance_per_step": float(end[0]) / n, "lateral_per_step": float(end[1]) / n,
             "heading_deg": float(np.degrees(end[2]))}

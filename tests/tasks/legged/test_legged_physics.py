@@ -401,16 +401,32 @@ def test_broken_reference_is_a_measured_gait_that_walks_continuously(
         broken: LeggedPhysics) -> None:
     ref = broken.reference()
     # every gait of the minimal optimal family falls in this model (module docstring of
-    # ``search``); the search finds one that stands, below the minimal model's bound
+    # ``search``); the climb from the search's best and from the intact optimum finds one
+    # that stands and drives in more steps
     assert ref["family_fallen"] == ref["family_size"] > 0
-    assert ref["kind"] == "measured" and ref["source"] == "search"
-    assert 0.0 < ref["distance_per_step"] < ref["minimal_distance_per_step"]
+    assert ref["kind"] == "measured" and ref["source"] == "climb"
+    assert ref["climb"]["moves"] > 0 and ref["distance_per_step"] > 0.0
     assert np.all(ref["targets"][:, [0, 2]] == broken.legged.initial_leg_state)
     cont = continuous_run(broken, ref["targets"])
     assert cont["stopped_at"] is None
     assert cont["poses"][-1, 0] == pytest.approx(ref["poses"][-1, 0], abs=1e-12)
     # and on cached steps it stands too
     assert broken.chain(ref["targets"], initial_stance(broken))["stopped_at"] is None
+
+
+def test_the_broken_reference_walks_as_far_as_a_gait_learning_found(broken: LeggedPhysics
+                                                                    ) -> None:
+    """The reference is the optimum every broken-phase ratio divides by: a greedy gait that
+    learning found on this body (``data/``: ``centred``, seed 0, generation 150; 1.43 times
+    the reference before the climb, issue 12), run continuously, must not walk farther."""
+    record = json.loads((Path(__file__).parent / "data" /
+                         "learned_gait_centred_seed0_gen150.json").read_text())
+    assert tuple(record["broken_legs"]) == broken.broken_legs
+    run = continuous_run(broken, reached(broken, np.array(record["leg_states"])))
+    assert run["stopped_at"] is None
+    learned = float(run["poses"][-1, 0]) / STEPS
+    assert learned > 1.3 * broken.reference()["search"]["distance_per_step"]
+    assert broken.reference()["distance_per_step"] >= learned
 
 
 def test_step_result_does_not_depend_on_its_batch(intact: LeggedPhysics) -> None:

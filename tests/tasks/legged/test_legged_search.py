@@ -14,10 +14,15 @@ from qdsega.tasks.legged.search import (
     BROKEN,
     HOLD0,
     HOLD1,
+    PERIOD,
     UP,
+    _neighbours,
     candidate_roles,
+    climb_reference,
     drive_steps,
     gait_targets,
+    leg_sequences,
+    periodic,
     search_reference,
     support_margins,
 )
@@ -117,3 +122,39 @@ def test_search_finds_a_known_standing_gait_for_the_intact_body(intact: LeggedPh
     assert found["targets"] is not None and found["stand_cached"] >= 4
     assert found["distance_per_step"] * 30 >= 0.99 * max(known)
     assert abs(found["heading_deg"]) < 10
+
+
+def test_the_climb_gives_a_leg_every_sequence_of_period_3_or_2() -> None:
+    seqs = leg_sequences()
+    assert seqs.shape == (4 ** 3 + 4 ** 2 - 4, PERIOD)  # the 4 constant ones once
+    assert len({row.tobytes() for row in seqs}) == len(seqs)
+    assert np.all((seqs[:, 3:] == seqs[:, :3]) | (seqs[:, 2:] == seqs[:, :-2]).all(axis=1,
+                                                                              keepdims=True))
+    rows = {tuple(row) for row in seqs.tolist()}
+    for known in ((2, 4, 1) * 2, (2, 3, 1) * 2, (4, 3, 2) * 2, (3, 1) * 3, (1,) * 6, (3,) * 6):
+        assert known in rows  # drive, via 4 or 3; the lander; a holder; held down; up
+
+
+def test_a_climbs_moves_change_one_leg_or_swap_two() -> None:
+    period = gait_targets(np.array([0, 1, 2, UP, HOLD0, HOLD1, BROKEN, 0, 1, 2, 0, 1]), 1,
+                          PERIOD)
+    working = [leg for leg in range(N_LEGS) if leg != 6]
+    moves = _neighbours(period, working, leg_sequences())
+    differing_pairs = sum(not np.array_equal(period[:, a], period[:, b])
+                          for i, a in enumerate(working) for b in working[i + 1:])
+    assert len(moves) == len(working) * (len(leg_sequences()) - 1) + differing_pairs
+    changed = (moves != period[None]).any(axis=1)  # (k, 12) legs a move changes
+    assert np.all(changed.sum(axis=1) <= 2) and not changed[:, 6].any()
+    two = changed.sum(axis=1) == 2
+    for move, legs in zip(moves[two], changed[two], strict=True):
+        a, b = np.flatnonzero(legs)
+        np.testing.assert_array_equal(move[:, [a, b]], period[:, [b, a]])
+    assert len({m.tobytes() for m in moves}) == len(moves)
+    np.testing.assert_array_equal(periodic(period, 14)[PERIOD:2 * PERIOD], period)
+
+
+def test_the_climb_refuses_a_start_that_does_not_repeat(intact: LeggedPhysics) -> None:
+    start = gait_targets(np.array([0, 1, 2] * 4), 1, 30)
+    start[7, 0] = 3
+    with pytest.raises(ValueError, match="repeat every 6 steps"):
+        climb_reference(intact, [start], max_iterations=1, n_continuous=1)
