@@ -97,19 +97,27 @@ def test_calibration_keeps_to_the_minimal_models_domain():
 
 def test_a_scripted_gait_transfers(physics, tmp_path):
     """The best standing gait of the optimal family, replayed on both backends: the minimal
-    model walks it at its bound, physics as its reference says, without a fall."""
+    model walks it at its bound, physics as one continuous run says, without a fall. (The
+    physics reference is no longer of that family: the climb's gait walks a third of the
+    bound on the minimal model, README.)"""
     from experiments.compare_legged import transfer_rows
+    from qdsega.tasks.legged.gait import balanced_gaits
+    from qdsega.tasks.legged.reference import farthest_walking, reached
     from qdsega.tasks.legged.task import LeggedTask
 
-    ref = physics.reference()
-    legs = np.vstack([STILL, ref["targets"]])
+    minimal = LeggedTask.minimal(CFG, evaluation_steps=STEPS)
+    family = [reached(physics, targets) for _, targets in balanced_gaits(minimal, STEPS)]
+    (k, walked), standing = farthest_walking(physics, family, 4)
+    assert standing >= 4
+    legs = np.vstack([STILL, family[k]])
     episode = {"run": tmp_path / "scripted", "generation": 0,
                "backend": "script", "preset": "paper", "body": (), "legs": legs}
     rows = {r["evaluated_on"]: r for r in transfer_rows([episode], lambda body: physics,
                                                           {"minimal": CFG})}
-    bound = LeggedTask.minimal(CFG, evaluation_steps=STEPS).optimal_distance_per_step()
+    bound = minimal.optimal_distance_per_step()
     assert rows["minimal"]["stopped_at"] == 0
     assert rows["minimal"]["distance_per_step"] >= 0.95 * bound
     assert rows["physics"]["stopped_at"] == 0
-    assert rows["physics"]["distance_per_step"] == pytest.approx(ref["distance_per_step"],
-                                                                 rel=0.01)
+    assert rows["physics"]["distance_per_step"] == pytest.approx(
+        walked["poses"][-1, 0] / STEPS, rel=1e-12)
+    assert rows["physics"]["distance_per_step"] <= physics.reference()["distance_per_step"]
