@@ -85,8 +85,11 @@ def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
         best, source = (search["targets"], search["poses"]), "search"
     intact = reached(physics, scripted_gait(LeggedTask.minimal(physics.legged, (),
                                                                evaluation_steps=n)))
-    starts = [intact] if best is None or np.array_equal(best[0], intact) else [best[0], intact]
-    climb = climb_reference(physics, starts, max_iterations=cfg.reference_climb_iterations,
+    starts = {"intact minimal optimum": intact}
+    if best is not None and not np.array_equal(best[0], intact):
+        starts = {source: best[0], **starts}
+    climb = climb_reference(physics, list(starts.values()),
+                            max_iterations=cfg.reference_climb_iterations,
                             n_continuous=cfg.reference_climb_continuous)
     if climb["targets"] is not None and (best is None or climb["poses"][-1, 0] >
                                          best[1][-1, 0]):
@@ -95,7 +98,8 @@ def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
         "kind": "measured", "minimal_distance_per_step": bound, "family_size": len(family),
         "family_fallen": len(family) - standing,
         "search": {k: v for k, v in search.items() if k not in ("targets", "poses")},
-        "climb": {k: v for k, v in climb.items() if k not in ("targets", "poses")}}
+        "climb": {"start_names": list(starts),
+                  **{k: v for k, v in climb.items() if k not in ("targets", "poses")}}}
     if best is None:
         raise ValueError(f"no gait found stands in physics with legs "
                          f"{', '.join(map(str, physics.broken_legs)) or 'none'} broken: this "

@@ -250,7 +250,9 @@ def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: i
     Deterministic: the moves are tried in a fixed order, ties go to the first.
 
     Returns the farthest that walks continuously (``targets``, ``poses``,
-    ``distance_per_step``, ...; ``targets`` None when none does) with the climb's counts.
+    ``distance_per_step``, ..., ``from_start``: the start whose climb met it; ``targets``
+    None when none does) with the climb's counts (``climbs``: each start's moves and where
+    it ended on cached steps).
 
     Raises:
         ValueError: a start does not repeat with ``PERIOD``.
@@ -263,9 +265,10 @@ def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: i
     sequences = leg_sequences()
     com = physics.com_offset()
     start = initial_stance(physics)
-    met: dict[bytes, tuple[float, np.ndarray, bool]] = {}  # every gait chained: score, stands
+    # every gait chained: its score, period, whether it stands, the start it was met from
+    met: dict[bytes, tuple[float, np.ndarray, bool, int]] = {}
 
-    def chained(periods: np.ndarray) -> np.ndarray:
+    def chained(periods: np.ndarray, origin: int) -> np.ndarray:
         gaits = [reached(physics, periodic(p, PERIOD + 1)) for p in periods]
         pairs = []
         for legs in gaits:
@@ -279,16 +282,17 @@ def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: i
                 stop = run["stopped_at"]
                 met[key] = (float(run["poses"][-1, 0]) - (0.0 if stop is None else
                                                           FALL_COST_M * (n + 1 - stop)),
-                            p, stop is None)
+                            p, stop is None, origin)
             out[i] = met[key][0]
         return out
 
-    iterations = 0
-    for first in starts:
+    climbs = []  # per start: its moves and where it ended on cached steps
+    for origin, first in enumerate(starts):
         period = np.asarray(first[:PERIOD], dtype=np.int64)
         if not np.array_equal(periodic(period, len(first)), first):
             raise ValueError(f"a start of the climb must repeat every {PERIOD} steps")
-        current = chained(period[None])[0]
+        current = chained(period[None], origin)[0]
+        moved = 0
         for _ in range(max_iterations):
             moves = _neighbours(period, working, sequences)
             margins = support_margins(task, np.array([periodic(m, PERIOD + 1) for m in moves]),
@@ -299,23 +303,24 @@ def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: i
             moves = moves[margins > min(0.0, margin)]
             if not len(moves):
                 break
-            x = chained(moves)
+            x = chained(moves, origin)
             k = int(np.argmax(x))
             if not x[k] > current:
                 break
             period, current = moves[k], x[k]
-            iterations += 1
+            moved += 1
+        climbs.append({"moves": moved, "cached_distance_per_step": float(current) / n})
     ranked = sorted((v for v in met.values() if v[2]), key=lambda v: -v[0])
-    gaits = [reached(physics, periodic(p, n)) for _, p, _ in ranked[:n_continuous]]
+    gaits = [reached(physics, periodic(p, n)) for _, p, _, _ in ranked[:n_continuous]]
     best, _ = farthest_walking(physics, gaits, n_continuous)
-    out: dict[str, Any] = {"starts": len(starts), "moves": iterations, "chained": len(met),
-                           "stand_cached": len(ranked),
+    out: dict[str, Any] = {"starts": len(starts), "moves": sum(c["moves"] for c in climbs),
+                           "climbs": climbs, "chained": len(met), "stand_cached": len(ranked),
                            "run_continuously": min(len(ranked), n_continuous)}
     if best is None:
         return {**out, "targets": None}
     k, run = best
     end = run["poses"][-1]
-    return {**out, "targets": gaits[k], "poses": run["poses"],
+    return {**out, "targets": gaits[k], "poses": run["poses"], "from_start": ranked[k][3],
             # each leg's desired states over one period, legs 1-12 (config.json's record)
             "period": gaits[k][:PERIOD].T.tolist(),
             "distance_per_step": float(end[0]) / n, "lateral_per_step": float(end[1]) / n,

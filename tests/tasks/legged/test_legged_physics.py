@@ -406,6 +406,10 @@ def test_broken_reference_is_a_measured_gait_that_walks_continuously(
     assert ref["family_fallen"] == ref["family_size"] > 0
     assert ref["kind"] == "measured" and ref["source"] == "climb"
     assert ref["climb"]["moves"] > 0 and ref["distance_per_step"] > 0.0
+    climb = ref["climb"]  # how it was found: from which start, after how many moves
+    assert climb["start_names"] == ["search", "intact minimal optimum"]
+    assert len(climb["climbs"]) == climb["starts"] == 2 and climb["from_start"] in (0, 1)
+    assert sum(c["moves"] for c in climb["climbs"]) == climb["moves"]
     assert np.all(ref["targets"][:, [0, 2]] == broken.legged.initial_leg_state)
     cont = continuous_run(broken, ref["targets"])
     assert cont["stopped_at"] is None
