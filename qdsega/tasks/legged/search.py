@@ -39,6 +39,7 @@ finds a local optimum, so it is a lower bound on the body's optimum.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -233,31 +234,44 @@ def _neighbours(period: np.ndarray, working: list[int], sequences: np.ndarray) -
     return np.array(out, dtype=np.int64).reshape(-1, PERIOD, N_LEGS)
 
 
+#: a climb's objective: (the poses ``(k + 1, 3)`` after each step, the step it stopped at or
+#: None, the trial's length ``n``) -> a number to maximise
+Score = Callable[[np.ndarray, "int | None", int], float]
+
+
+def distance_score(poses: np.ndarray, stopped_at: int | None, n: int) -> float:
+    """The reference's objective: x [m] after the last pose; a gait that stopped at step
+    ``stopped_at`` less ``FALL_COST_M`` for each step of the ``n`` it did not walk, the
+    stopping one included, so that one that walks longer is always better."""
+    fallen = 0 if stopped_at is None else n + 1 - stopped_at
+    return float(poses[-1, 0]) - FALL_COST_M * fallen
+
+
 def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: int,
-                    n_continuous: int) -> dict[str, Any]:
-    """Hill climbing over periodic gaits in physics: the farthest gait found that walks.
+                    n_continuous: int, score: Score = distance_score) -> dict[str, Any]:
+    """Hill climbing over periodic gaits in physics: the best gait found that walks, by
+    ``score`` (default ``distance_score``: the farthest).
 
     ``physics`` is a ``LeggedPhysics``; ``starts`` are gaits ``(n, 12)`` (reached desired
     states 1-4) that repeat with ``PERIOD``. From each start, every gait one move away
     (``_neighbours``: any leg's sequence of ``leg_sequences``, or two legs swapped) that
     passes the support screen (``support_margins`` > 0, or above the current gait's if that
     is below 0) is chained on cached steps (its distinct steps simulated as one batch) over
-    the trial's ``n`` steps from the initial stance; the best of them becomes the current
-    gait while it beats it, at most ``max_iterations`` times: the farthest after ``n``
-    steps, and of gaits that fall, the one that walks longest (``FALL_COST_M``). Of every
-    gait met, the ``n_continuous`` farthest that stand on cached steps are run continuously
-    (``reference.farthest_walking``).
-    Deterministic: the moves are tried in a fixed order, ties go to the first.
+    the trial's ``n`` steps from the initial stance and scored; the best of them becomes
+    the current gait while it scores higher, at most ``max_iterations`` times. Of every gait
+    met, the ``n_continuous`` best that stand on cached steps are run continuously, and the
+    best of those that walk there is the result. Deterministic: the moves are tried in a
+    fixed order, ties go to the first.
 
-    Returns the farthest that walks continuously (``targets``, ``poses``,
+    Returns the best that walks continuously (``targets``, ``poses``, ``score``,
     ``distance_per_step``, ..., ``from_start``: the start whose climb met it; ``targets``
     None when none does) with the climb's counts (``climbs``: each start's moves and where
-    it ended on cached steps).
+    it ended on cached steps, in the score over ``n``).
 
     Raises:
         ValueError: a start does not repeat with ``PERIOD``.
     """
-    from qdsega.tasks.legged.reference import farthest_walking, initial_stance, reached
+    from qdsega.tasks.legged.reference import continuous_run, initial_stance, reached
 
     n = physics.evaluation_steps
     task = LeggedTask.minimal(physics.legged, physics.broken_legs, evaluation_steps=n)
@@ -280,9 +294,7 @@ def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: i
             if key not in met:
                 run = physics.chain(reached(physics, periodic(p, n)), start)
                 stop = run["stopped_at"]
-                met[key] = (float(run["poses"][-1, 0]) - (0.0 if stop is None else
-                                                          FALL_COST_M * (n + 1 - stop)),
-                            p, stop is None, origin)
+                met[key] = (score(run["poses"], stop, n), p, stop is None, origin)
             out[i] = met[key][0]
         return out
 
@@ -309,18 +321,25 @@ def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: i
                 break
             period, current = moves[k], x[k]
             moved += 1
-        climbs.append({"moves": moved, "cached_distance_per_step": float(current) / n})
-    ranked = sorted((v for v in met.values() if v[2]), key=lambda v: -v[0])
-    gaits = [reached(physics, periodic(p, n)) for _, p, _, _ in ranked[:n_continuous]]
-    best, _ = farthest_walking(physics, gaits, n_continuous)
+        climbs.append({"moves": moved, "cached_score_per_step": float(current) / n})
+    ranked = sorted((v for v in met.values() if v[2]), key=lambda v: -v[0])[:n_continuous]
+    gaits = [reached(physics, periodic(p, n)) for _, p, _, _ in ranked]
+    best = None  # the best by ``score`` of those that walk continuously (ties: the first)
+    for k, legs in enumerate(gaits):
+        run = continuous_run(physics, legs)
+        if run["stopped_at"] is None:
+            value = score(run["poses"], None, n)
+            if best is None or value > best[2]:
+                best = (k, run, value)
     out: dict[str, Any] = {"starts": len(starts), "moves": sum(c["moves"] for c in climbs),
                            "climbs": climbs, "chained": len(met), "stand_cached": len(ranked),
                            "run_continuously": min(len(ranked), n_continuous)}
     if best is None:
         return {**out, "targets": None}
-    k, run = best
+    k, run, value = best
     end = run["poses"][-1]
     return {**out, "targets": gaits[k], "poses": run["poses"], "from_start": ranked[k][3],
+            "score": value,
             # each leg's desired states over one period, legs 1-12 (config.json's record)
             "period": gaits[k][:PERIOD].T.tolist(),
             "distance_per_step": float(end[0]) / n, "lateral_per_step": float(end[1]) / n,
