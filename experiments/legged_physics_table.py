@@ -1,0 +1,132 @@
+"""Issue 12's table of legged leg-failure runs on physics: ratios, heading, agreement.
+
+    python -m experiments.legged_physics_table --runs runs/phys/seed0 runs/phys/seed1
+    python -m experiments.legged_physics_table --runs DIR ... --references runs/refs/references.json
+
+One row a run (finished or not), from its ``config.json`` and ``metrics.csv`` alone: the
+greedy gait's ratio (the continuous run's distance a step over the body's reference) at the
+last generation before the failure, the first after it and the last, the mean of the last
+ten, the heading after the trial and the learning trials' tumble rate at the last, and how
+many generations from 50 on the cached and continuous runs agree (``cache_agrees``). The
+ratios are over the reference each run recorded; with ``--references`` (a table of
+``experiments.legged_references``) also over that table's, for runs that divided by an
+older one: learning does not depend on the reference, so the ratio converts exactly. The
+target column is issue 12's: >= 0.8 before and at the end, and |heading| <= 10 deg at the
+end. Prints a Markdown table; ``--out FILE`` also writes it as CSV.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qdsega.cli import OneLineParser, fail
+from qdsega.io import read_csv, read_json, write_csv
+
+PROG = "python -m experiments.legged_physics_table"
+AGREE_FROM = 50  # issue 12: agreement counted from generation 50 on
+TARGET_RATIO, TARGET_HEADING_DEG = 0.8, 10.0  # issue 12's target
+
+
+def parser() -> argparse.ArgumentParser:
+    p = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p.add_argument("--runs", type=Path, nargs="+", required=True, metavar="DIR",
+                   help="run directories of experiments.legged_leg_failure --backend physics")
+    p.add_argument("--references", type=Path, default=None, metavar="FILE",
+                   help="references.json of experiments.legged_references: ratios over it too")
+    p.add_argument("--out", type=Path, default=None, metavar="FILE", help="also write a CSV")
+    return p
+
+
+def _references(path: Path) -> dict[tuple[int, ...], float]:
+    table = read_json(path)
+    return {tuple(b["broken_legs"]): float(b["distance_per_step"]) for b in table["bodies"]}
+
+
+def run_row(run: Path, references: dict[tuple[int, ...], float] | None = None
+            ) -> dict[str, Any]:
+    """One run's row (module docstring).
+
+    Raises:
+        ValueError: not a physics run of the leg-failure experiment, or no generation yet.
+    """
+    config = read_json(run / "config.json")
+    exp = config.get("experiment_config", {})
+    if config.get("experiment") != "legged_leg_failure" or exp.get("backend") != "physics":
+        raise ValueError(f"{run} is not a physics run of experiments.legged_leg_failure")
+    rows = {int(r["generation"]): r for r in read_csv(run / "metrics.csv")} \
+        if (run / "metrics.csv").exists() else {}
+    if not rows:
+        raise ValueError(f"{run} has no generation yet")
+    before = int(exp["generations_before"])
+    last = max(rows)
+
+    def ratio(g: int, optimum: float | None = None) -> float:
+        if g not in rows:
+            return float("nan")
+        r = rows[g]
+        return float(r["distance_per_step"]) / (optimum or float(r["optimal_distance_per_step"]))
+
+    agreeing = [int(r["cache_agrees"]) for g, r in rows.items() if g >= AGREE_FROM]
+    window = [g for g in rows if g > max(before if last > before else 0, last - 10)]
+    out: dict[str, Any] = {
+        "run": str(run), "preset": exp.get("preset", ""), "seed": config["seed"],
+        "broken_legs": ",".join(map(str, exp.get("broken_legs", []))),
+        "last_generation": last,
+        "ratio_before": ratio(before), "ratio_after": ratio(before + 1), "ratio_last": ratio(last),
+        "ratio_last_10": float(np.mean([ratio(g) for g in window])),
+        "heading_last_deg": float(rows[last]["heading_deg"]),
+        "tumble_rate_last": float(rows[last]["tumble_rate"]),
+        "agree_from_50": f"{sum(agreeing)} of {len(agreeing)}",
+        "agree_fraction": sum(agreeing) / len(agreeing) if agreeing else float("nan"),
+    }
+    if references is not None:
+        broken = tuple(exp.get("broken_legs", []))
+        missing = [b for b in ((), broken) if b not in references]
+        if missing:
+            raise ValueError(f"--references has no body with legs "
+                             f"{','.join(map(str, missing[0])) or 'none'} broken")
+
+        def today(g: int) -> float:
+            return ratio(g, references[() if g <= before else broken])
+
+        out.update(ratio_before_today=today(before), ratio_after_today=today(before + 1),
+                   ratio_last_today=today(last),
+                   ratio_last_10_today=float(np.mean([today(g) for g in window])))
+    suffix = "_today" if references is not None else ""
+    finished = last >= before + int(exp["generations_after"])
+    out["target_met"] = bool(finished and out[f"ratio_before{suffix}"] >= TARGET_RATIO
+                             and out[f"ratio_last{suffix}"] >= TARGET_RATIO
+                             and abs(out["heading_last_deg"]) <= TARGET_HEADING_DEG)
+    return out
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    keys = list(rows[0])
+
+    def cell(v: Any) -> str:
+        return f"{v:.3f}" if isinstance(v, float) else str(v)
+
+    lines = ["| " + " | ".join(keys) + " |", "| " + " | ".join("---" for _ in keys) + " |"]
+    lines += ["| " + " | ".join(cell(r.get(k, "")) for k in keys) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        references = None if args.references is None else _references(args.references)
+        rows = [run_row(run, references) for run in args.runs]
+    except (OSError, ValueError, KeyError) as err:
+        fail(str(err) if not isinstance(err, KeyError) else f"a run lacks {err}", prog=PROG)
+    print(markdown(rows))
+    if args.out is not None:
+        write_csv(args.out, rows)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

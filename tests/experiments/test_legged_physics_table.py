@@ -1,0 +1,77 @@
+"""legged_physics_table on hand-written runs: the ratios, their conversion to another
+reference, agreement from generation 50, issue 12's target, and refusals."""
+
+import pytest
+
+from experiments import legged_physics_table as exp
+from qdsega.io import read_csv, write_csv, write_json
+
+BEFORE, AFTER = 100, 100
+INTACT_REF, BROKEN_REF = 0.050, 0.040  # what the runs divided by
+
+
+def make_run(path, *, distance_after=0.036, heading_last=-5.0, disagree=(), last=200,
+             backend="physics"):
+    path.mkdir()
+    write_json(path / "config.json", {
+        "experiment": "legged_leg_failure", "seed": 7,
+        "experiment_config": {"backend": backend, "preset": "centred", "seed": 7,
+                              "generations_before": BEFORE, "generations_after": AFTER,
+                              "broken_legs": [1, 3]}})
+    rows = []
+    for g in range(1, last + 1):
+        intact = g <= BEFORE
+        rows.append({"generation": g, "distance_per_step": 0.045 if intact else distance_after,
+                     "optimal_distance_per_step": INTACT_REF if intact else BROKEN_REF,
+                     "heading_deg": heading_last if g == last else 0.0,
+                     "tumble_rate": 0.25, "cache_agrees": int(g not in disagree)})
+    write_csv(path / "metrics.csv", rows)
+    return path
+
+
+def test_a_runs_row_holds_issue_12s_numbers(tmp_path):
+    run = make_run(tmp_path / "run", disagree=(10, 60, 150))
+    row = exp.run_row(run)
+    assert row["ratio_before"] == pytest.approx(0.045 / INTACT_REF)
+    assert row["ratio_after"] == row["ratio_last"] == pytest.approx(0.036 / BROKEN_REF)
+    assert row["ratio_last_10"] == pytest.approx(0.9)
+    assert row["agree_from_50"] == "149 of 151"  # generation 10 is before 50
+    assert row["heading_last_deg"] == -5.0 and row["target_met"]
+    # over other references: the distances are the same, the ratios scale
+    refs = tmp_path / "references.json"
+    write_json(refs, {"bodies": [{"broken_legs": [], "distance_per_step": 0.060},
+                                 {"broken_legs": [1, 3], "distance_per_step": 0.054}]})
+    today = exp.run_row(run, exp._references(refs))
+    assert today["ratio_before_today"] == pytest.approx(0.75)
+    assert today["ratio_last_today"] == pytest.approx(0.036 / 0.054)
+    assert not today["target_met"]  # 0.75 before the failure: judged on the table's numbers
+
+
+@pytest.mark.parametrize("kwargs", [{"heading_last": 12.0}, {"distance_after": 0.031},
+                                    {"last": 150}])
+def test_the_target_needs_the_ratio_the_heading_and_a_finished_run(tmp_path, kwargs):
+    assert not exp.run_row(make_run(tmp_path / "run", **kwargs))["target_met"]
+
+
+def test_the_table_prints_and_writes_csv(tmp_path, capsys):
+    runs = [make_run(tmp_path / f"s{k}") for k in range(2)]
+    assert exp.main(["--runs", *map(str, runs), "--out", str(tmp_path / "t.csv")]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[0].startswith("| run | preset | seed |") and len(printed) == 4
+    assert len(read_csv(tmp_path / "t.csv")) == 2
+
+
+def test_bad_runs_and_tables_are_refused_in_a_line(tmp_path, capsys):
+    minimal = make_run(tmp_path / "minimal", backend="minimal")
+    refs = tmp_path / "references.json"
+    write_json(refs, {"bodies": [{"broken_legs": [], "distance_per_step": 0.06}]})
+    good = make_run(tmp_path / "good")
+    for argv, message in ((["--runs", str(minimal)], "is not a physics run"),
+                          (["--runs", str(tmp_path / "nowhere")], "No such file"),
+                          (["--runs", str(good), "--references", str(refs)],
+                           "no body with legs 1,3 broken")):
+        with pytest.raises(SystemExit) as err:
+            exp.main(argv)
+        assert err.value.code == 2
+        line = capsys.readouterr().err.strip()
+        assert message in line and "\n" not in line
