@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -41,17 +41,50 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def _references(path: Path) -> dict[tuple[int, ...], float]:
-    table = read_json(path)
-    return {tuple(b["broken_legs"]): float(b["distance_per_step"]) for b in table["bodies"]}
+class References(NamedTuple):
+    """A table of ``experiments.legged_references``: what it was measured under, and each
+    body's reference [m a step] by its broken legs."""
+
+    trial_steps: int
+    physics: dict[str, Any]
+    distance: dict[tuple[int, ...], float]
 
 
-def run_row(run: Path, references: dict[tuple[int, ...], float] | None = None
-            ) -> dict[str, Any]:
+def read_references(path: Path) -> References:
+    """Raises ValueError when ``path`` is not such a table."""
+    try:
+        table = read_json(path)
+        return References(int(table["trial_steps"]), dict(table["physics"]),
+                          {tuple(b["broken_legs"]): float(b["distance_per_step"])
+                           for b in table["bodies"]})
+    except (KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"--references {path} is not a table of "
+                         f"experiments.legged_references ({err!r})") from None
+
+
+def _check_measured_alike(run: Path, config: dict[str, Any], refs: References) -> None:
+    """A ratio converts exactly only between references of the same bodies under the same
+    rules: the run's physics section (but the reference's own search settings,
+    ``reference_*``, which a newer table may add or change) and trial length."""
+    if int(config["qdsega"]["max_steps_per_trial"]) != refs.trial_steps:
+        raise ValueError(f"{run} has trials of {config['qdsega']['max_steps_per_trial']} "
+                         f"steps, --references {refs.trial_steps}")
+    ours = {k: v for k, v in config.get("physics", {}).items()
+            if not k.startswith("reference_")}
+    differ = sorted(k for k, v in ours.items() if k in refs.physics and refs.physics[k] != v)
+    missing = sorted(k for k in ours if k not in refs.physics)
+    if differ or missing:
+        raise ValueError(f"{run}'s physics section differs from --references' in "
+                         f"{', '.join(differ + missing)}")
+
+
+def run_row(run: Path, references: References | None = None) -> dict[str, Any]:
     """One run's row (module docstring).
 
     Raises:
-        ValueError: not a physics run of the leg-failure experiment, or no generation yet.
+        ValueError: not a physics run of the leg-failure experiment, no generation yet, a
+            reference of 0, or ``references`` measured under other rules or without its
+            bodies.
     """
     config = read_json(run / "config.json")
     exp = config.get("experiment_config", {})
@@ -68,7 +101,10 @@ def run_row(run: Path, references: dict[tuple[int, ...], float] | None = None
         if g not in rows:
             return float("nan")
         r = rows[g]
-        return float(r["distance_per_step"]) / (optimum or float(r["optimal_distance_per_step"]))
+        optimum = float(r["optimal_distance_per_step"]) if optimum is None else optimum
+        if not optimum > 0:
+            raise ValueError(f"{run} divides by a reference of {optimum} at generation {g}")
+        return float(r["distance_per_step"]) / optimum
 
     agreeing = [int(r["cache_agrees"]) for g, r in rows.items() if g >= AGREE_FROM]
     window = [g for g in rows if g > max(before if last > before else 0, last - 10)]
@@ -84,14 +120,15 @@ def run_row(run: Path, references: dict[tuple[int, ...], float] | None = None
         "agree_fraction": sum(agreeing) / len(agreeing) if agreeing else float("nan"),
     }
     if references is not None:
+        _check_measured_alike(run, config, references)
         broken = tuple(exp.get("broken_legs", []))
-        missing = [b for b in ((), broken) if b not in references]
+        missing = [b for b in ((), broken) if b not in references.distance]
         if missing:
             raise ValueError(f"--references has no body with legs "
                              f"{','.join(map(str, missing[0])) or 'none'} broken")
 
         def today(g: int) -> float:
-            return ratio(g, references[() if g <= before else broken])
+            return ratio(g, references.distance[() if g <= before else broken])
 
         out.update(ratio_before_today=today(before), ratio_after_today=today(before + 1),
                    ratio_last_today=today(last),
@@ -117,11 +154,20 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    if args.out is not None and not args.out.parent.is_dir():
+        fail(f"--out {args.out}: no directory {args.out.parent}", prog=PROG)
     try:
-        references = None if args.references is None else _references(args.references)
-        rows = [run_row(run, references) for run in args.runs]
-    except (OSError, ValueError, KeyError) as err:
-        fail(str(err) if not isinstance(err, KeyError) else f"a run lacks {err}", prog=PROG)
+        references = None if args.references is None else read_references(args.references)
+    except (OSError, ValueError) as err:
+        fail(str(err), prog=PROG)
+    rows = []
+    for run in args.runs:
+        try:
+            rows.append(run_row(run, references))
+        except (OSError, ValueError) as err:
+            fail(str(err), prog=PROG)
+        except (KeyError, TypeError) as err:
+            fail(f"{run} is not a run of experiments.legged_leg_failure ({err!r})", prog=PROG)
     print(markdown(rows))
     if args.out is not None:
         write_csv(args.out, rows)

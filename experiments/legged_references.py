@@ -37,12 +37,13 @@ from qdsega.cli import (
 )
 from qdsega.io import write_csv, write_json
 
+PROG = "python -m experiments.legged_references"
 #: the bodies of issue 12 (``none`` is the intact body)
 DEFAULT_BODIES = ("none", "1,3", "2", "5,6,9", "1,4", "7,8,12")
 
 
 def parser() -> argparse.ArgumentParser:
-    p = OneLineParser(prog="python -m experiments.legged_references",
+    p = OneLineParser(prog=PROG,
                       description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=out_dir, required=True, help="output directory")
     p.add_argument("--bodies", nargs="+", default=list(DEFAULT_BODIES), metavar="LEGS",
@@ -85,7 +86,9 @@ def return_optimum(physics: Any, gamma: float) -> dict[str, Any]:
     intact = reached(physics, scripted_gait(LeggedTask.minimal(physics.legged, (),
                                                                evaluation_steps=n)))
     cfg = physics.config
-    return climb_reference(physics, [physics.reference()["targets"], intact],
+    reference = physics.reference()["targets"]
+    starts = [reference] if np.array_equal(reference, intact) else [reference, intact]
+    return climb_reference(physics, starts,
                            max_iterations=cfg.reference_climb_iterations,
                            n_continuous=cfg.reference_climb_continuous, score=score)
 
@@ -113,7 +116,6 @@ def measure(body: tuple[int, ...], preset: Any, *, gamma: float | None
         "family_fallen": f"{ref['family_fallen']} of {ref['family_size']}",
     }
     record = {k: v for k, v in ref.items() if k not in ("targets", "poses")}
-    record["period"] = ref["targets"][:6].T.tolist()
     if gamma is not None:
         params = legged_params(physics.legged)
         best = return_optimum(physics, gamma)
@@ -139,25 +141,29 @@ def main(argv: list[str] | None = None) -> int:
         bodies = [_body(b) for b in args.bodies]
         name = apply_overrides(presets, args.preset, args.override)
     except ValueError as err:
-        fail(str(err), prog="python -m experiments.legged_references")
+        fail(str(err), prog=PROG)
     if len(set(bodies)) != len(bodies):
-        fail("a body is named twice in --bodies", prog="python -m experiments.legged_references")
+        fail("a body is named twice in --bodies", prog=PROG)
     out = Path(args.out)
-    if (out / "references.json").exists():
+    if out.exists() and not out.is_dir():
+        fail(f"--out {out} is a file, not a directory", prog=PROG)
+    if any((out / name).exists() for name in ("references.json", "references.csv")):
         fail(f"--out {out} holds a table of references already; choose a new --out",
-             prog="python -m experiments.legged_references")
+             prog=PROG)
+    if args.gamma is not None and not args.return_optimum:
+        fail("--gamma is the discount of --return-optimum's return: give both", prog=PROG)
     preset = presets[name]
     gamma = (preset.qdsega.gamma if args.gamma is None else args.gamma) \
         if args.return_optimum else None
     if gamma is not None and not 0.0 < gamma <= 1.0:
         fail(f"--gamma must be in (0, 1], got {gamma}",
-             prog="python -m experiments.legged_references")
+             prog=PROG)
     rows, records = [], []
     for k, body in enumerate(bodies, start=1):
         try:
             row, record = measure(body, preset, gamma=gamma)
         except ValueError as err:  # a body that cannot stand: said in a line, nothing written
-            fail(str(err), prog="python -m experiments.legged_references")
+            fail(str(err), prog=PROG)
         rows.append(row)
         records.append({"broken_legs": list(body), **record})
         if not args.quiet:

@@ -8,20 +8,32 @@ from qdsega.io import read_csv, write_csv, write_json
 
 BEFORE, AFTER = 100, 100
 INTACT_REF, BROKEN_REF = 0.050, 0.040  # what the runs divided by
+PHYSICS = {"swing_time_s": 0.2, "tumble_persist_s": 0.05}
 
 
-def make_run(path, *, distance_after=0.036, heading_last=-5.0, disagree=(), last=200,
+def intact_distance(g: int) -> float:
+    return 0.040 + 0.00002 * g  # 0.042 at 100: 0.84 of the reference
+
+
+def broken_distance(g: int, start: float) -> float:
+    return start + 0.00005 * (g - BEFORE)  # start + 0.005 at 200
+
+
+def make_run(path, *, broken_start=0.030, heading_last=-5.0, disagree=(), last=200,
              backend="physics"):
     path.mkdir()
     write_json(path / "config.json", {
-        "experiment": "legged_leg_failure", "seed": 7,
+        "experiment": "legged_leg_failure", "seed": 7, "qdsega": {"max_steps_per_trial": 30},
+        "physics": PHYSICS,  # a run before the reference_* fields existed
         "experiment_config": {"backend": backend, "preset": "centred", "seed": 7,
                               "generations_before": BEFORE, "generations_after": AFTER,
                               "broken_legs": [1, 3]}})
     rows = []
     for g in range(1, last + 1):
         intact = g <= BEFORE
-        rows.append({"generation": g, "distance_per_step": 0.045 if intact else distance_after,
+        rows.append({"generation": g,
+                     "distance_per_step": intact_distance(g) if intact
+                     else broken_distance(g, broken_start),
                      "optimal_distance_per_step": INTACT_REF if intact else BROKEN_REF,
                      "heading_deg": heading_last if g == last else 0.0,
                      "tumble_rate": 0.25, "cache_agrees": int(g not in disagree)})
@@ -29,27 +41,37 @@ def make_run(path, *, distance_after=0.036, heading_last=-5.0, disagree=(), last
     return path
 
 
+def references(path, **physics):
+    write_json(path, {"trial_steps": 30,
+                      "physics": {**PHYSICS, "reference_climb_iterations": 100, **physics},
+                      "bodies": [{"broken_legs": [], "distance_per_step": 0.060},
+                                 {"broken_legs": [1, 3], "distance_per_step": 0.054}]})
+    return path
+
+
 def test_a_runs_row_holds_issue_12s_numbers(tmp_path):
     run = make_run(tmp_path / "run", disagree=(10, 60, 150))
     row = exp.run_row(run)
-    assert row["ratio_before"] == pytest.approx(0.045 / INTACT_REF)
-    assert row["ratio_after"] == row["ratio_last"] == pytest.approx(0.036 / BROKEN_REF)
-    assert row["ratio_last_10"] == pytest.approx(0.9)
+    assert row["ratio_before"] == pytest.approx(0.042 / INTACT_REF)
+    assert row["ratio_after"] == pytest.approx(0.03005 / BROKEN_REF)
+    assert row["ratio_last"] == pytest.approx(0.035 / BROKEN_REF)
+    # generations 191-200: 0.030 + 0.00005 x 95.5 on average
+    assert row["ratio_last_10"] == pytest.approx(0.034775 / BROKEN_REF)
     assert row["agree_from_50"] == "149 of 151"  # generation 10 is before 50
     assert row["heading_last_deg"] == -5.0 and row["target_met"]
-    # over other references: the distances are the same, the ratios scale
-    refs = tmp_path / "references.json"
-    write_json(refs, {"bodies": [{"broken_legs": [], "distance_per_step": 0.060},
-                                 {"broken_legs": [1, 3], "distance_per_step": 0.054}]})
-    today = exp.run_row(run, exp._references(refs))
-    assert today["ratio_before_today"] == pytest.approx(0.75)
-    assert today["ratio_last_today"] == pytest.approx(0.036 / 0.054)
-    assert not today["target_met"]  # 0.75 before the failure: judged on the table's numbers
+    # over other references (the same rules but the search's settings): the distances
+    # are the same, the ratios scale
+    today = exp.run_row(run, exp.read_references(references(tmp_path / "refs.json")))
+    assert today["ratio_before_today"] == pytest.approx(0.042 / 0.060)
+    assert today["ratio_after_today"] == pytest.approx(0.03005 / 0.054)
+    assert today["ratio_last_10_today"] == pytest.approx(0.034775 / 0.054)
+    assert not today["target_met"]  # 0.70 before the failure: judged on the table's numbers
 
 
-@pytest.mark.parametrize("kwargs", [{"heading_last": 12.0}, {"distance_after": 0.031},
+@pytest.mark.parametrize("kwargs", [{"heading_last": 12.0}, {"broken_start": 0.026},
                                     {"last": 150}])
 def test_the_target_needs_the_ratio_the_heading_and_a_finished_run(tmp_path, kwargs):
+    assert exp.run_row(make_run(tmp_path / "good"))["target_met"]
     assert not exp.run_row(make_run(tmp_path / "run", **kwargs))["target_met"]
 
 
@@ -63,15 +85,26 @@ def test_the_table_prints_and_writes_csv(tmp_path, capsys):
 
 def test_bad_runs_and_tables_are_refused_in_a_line(tmp_path, capsys):
     minimal = make_run(tmp_path / "minimal", backend="minimal")
-    refs = tmp_path / "references.json"
-    write_json(refs, {"bodies": [{"broken_legs": [], "distance_per_step": 0.06}]})
     good = make_run(tmp_path / "good")
-    for argv, message in ((["--runs", str(minimal)], "is not a physics run"),
-                          (["--runs", str(tmp_path / "nowhere")], "No such file"),
-                          (["--runs", str(good), "--references", str(refs)],
-                           "no body with legs 1,3 broken")):
+    intact_only = tmp_path / "intact.json"
+    write_json(intact_only, {"trial_steps": 30, "physics": PHYSICS,
+                             "bodies": [{"broken_legs": [], "distance_per_step": 0.06}]})
+    other_rules = references(tmp_path / "other.json", swing_time_s=0.25)
+    not_a_table = tmp_path / "list.json"
+    not_a_table.write_text("[1, 2]")
+    for argv, message in (
+            (["--runs", str(minimal)], "is not a physics run"),
+            (["--runs", str(tmp_path / "nowhere")], "No such file"),
+            (["--runs", str(good), "--references", str(intact_only)],
+             "no body with legs 1,3 broken"),
+            (["--runs", str(good), "--references", str(other_rules)],
+             "differs from --references' in swing_time_s"),
+            (["--runs", str(good), "--references", str(not_a_table)],
+             "is not a table of experiments.legged_references"),
+            (["--runs", str(good), "--out", str(tmp_path / "no" / "t.csv")], "no directory")):
         with pytest.raises(SystemExit) as err:
             exp.main(argv)
         assert err.value.code == 2
-        line = capsys.readouterr().err.strip()
-        assert message in line and "\n" not in line
+        captured = capsys.readouterr()
+        line = captured.err.strip()
+        assert message in line and "\n" not in line and captured.out == ""

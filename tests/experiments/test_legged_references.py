@@ -14,7 +14,8 @@ SMALL = ["--override", "physics.reference_search_physics=8",
          "--override", "physics.reference_climb_continuous=2"]
 
 
-def test_the_table_holds_each_bodys_reference_and_the_returns_optimum(tmp_path, capsys):
+def test_the_table_holds_each_bodys_reference_and_the_returns_optimum(tmp_path, capsys,
+                                                                      monkeypatch):
     out = tmp_path / "refs"
     assert exp.main(["--bodies", "1,3", *SMALL, "--return-optimum", "--out", str(out)]) == 0
     assert "[1/1] legs 1,3 broken:" in capsys.readouterr().err  # progress, a line a body
@@ -25,9 +26,13 @@ def test_the_table_holds_each_bodys_reference_and_the_returns_optimum(tmp_path, 
     assert table["preset"].startswith("paper+physics.")
     (body,) = table["bodies"]
     assert body["broken_legs"] == [1, 3] and len(body["period"]) == 12
-    # the row is the measurement the runs divide by: the same settings give the same number
+    # the row is the measurement the runs divide by: measured again from nothing (not from
+    # the process's memo), the same settings give the same number
     import dataclasses
 
+    import qdsega.tasks.legged.physics as physics_module
+
+    monkeypatch.setattr(physics_module, "_REFERENCES", {})
     physics = dataclasses.replace(
         PRESETS["paper"].physics, reference_search_physics=8, reference_search_continuous=2,
         reference_climb_iterations=1, reference_climb_continuous=2)
@@ -49,6 +54,7 @@ def test_the_table_holds_each_bodys_reference_and_the_returns_optimum(tmp_path, 
     (["--bodies", "1,3", "3,1"], "named twice"),
     (["--override", "physics.nope=1"], "nope"),
     (["--return-optimum", "--gamma", "1.5"], "--gamma must be in"),
+    (["--gamma", "0.5"], "give both"),
 ])
 def test_bad_input_is_refused_in_a_line_and_writes_nothing(tmp_path, capsys, argv, message):
     out = tmp_path / "refs"
@@ -60,11 +66,20 @@ def test_bad_input_is_refused_in_a_line_and_writes_nothing(tmp_path, capsys, arg
     assert not out.exists()
 
 
-def test_a_table_is_not_overwritten(tmp_path, capsys):
+@pytest.mark.parametrize("name", ["references.json", "references.csv"])
+def test_a_table_is_not_overwritten(tmp_path, capsys, name):
     out = tmp_path / "refs"
     out.mkdir()
-    (out / "references.json").write_text("{}")
+    (out / name).write_text("{}")
     with pytest.raises(SystemExit):
         exp.main(["--bodies", "none", "--out", str(out)])
     assert "holds a table of references already" in capsys.readouterr().err
-    assert (out / "references.json").read_text() == "{}"
+    assert (out / name).read_text() == "{}" and len(list(out.iterdir())) == 1
+
+
+def test_an_out_that_is_a_file_is_refused_before_measuring(tmp_path, capsys):
+    out = tmp_path / "refs"
+    out.write_text("x")
+    with pytest.raises(SystemExit):
+        exp.main(["--bodies", "none", "--out", str(out)])
+    assert "is a file, not a directory" in capsys.readouterr().err

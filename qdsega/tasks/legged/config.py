@@ -169,8 +169,9 @@ class LeggedPhysicsConfig:
     reference_search_continuous: int = choice(
         16, "... of which the farthest this many are run continuously (as the family's 4)")
     reference_climb_iterations: int = choice(
-        100, "at most this many improving moves of the reference's hill climb over periodic "
-        "gaits (search.climb_reference): the intact body and legs 1, 3 stop after 6-10")
+        100, "at most this many improving moves from each start of the reference's hill "
+        "climb over periodic gaits (search.climb_reference): the six bodies measured stop "
+        "after 4-11")
     reference_climb_continuous: int = choice(
         16, "the farthest this many gaits the climb met on cached steps are run "
         "continuously; the reference is the farthest there")

@@ -61,7 +61,7 @@ def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
     where it came from (``source``). The minimal model's bound for this body stays beside
     it (``minimal_distance_per_step``): in physics it is no bound, as the minimal model's
     step grows with the number of drivers and a foot's stroke does not (legs 1, 3 broken:
-    0.040 m in the minimal model, ~0.053 m found in physics).
+    0.040 m in the minimal model, 0.0544 m found in physics).
 
     Raises:
         ValueError: no gait found stands in physics (the command line says so in a line).
@@ -106,6 +106,7 @@ def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
                          f"body has no physics reference")
     end = best[1][-1]
     ref.update(source=source, targets=best[0], poses=best[1],
+               period=best[0][:6].T.tolist(),  # each leg's states over one period, legs 1-12
                distance_per_step=float(end[0]) / n, lateral_per_step=float(end[1]) / n,
                heading_deg=float(np.degrees(end[2])))
     return ref

@@ -301,7 +301,7 @@ def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: i
     climbs = []  # per start: its moves and where it ended on cached steps
     for origin, first in enumerate(starts):
         period = np.asarray(first[:PERIOD], dtype=np.int64)
-        if not np.array_equal(periodic(period, len(first)), first):
+        if len(first) < PERIOD or not np.array_equal(periodic(period, len(first)), first):
             raise ValueError(f"a start of the climb must repeat every {PERIOD} steps")
         current = chained(period[None], origin)[0]
         moved = 0
@@ -322,7 +322,8 @@ def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: i
             period, current = moves[k], x[k]
             moved += 1
         climbs.append({"moves": moved, "cached_score_per_step": float(current) / n})
-    ranked = sorted((v for v in met.values() if v[2]), key=lambda v: -v[0])[:n_continuous]
+    standing = sorted((v for v in met.values() if v[2]), key=lambda v: -v[0])
+    ranked = standing[:n_continuous]
     gaits = [reached(physics, periodic(p, n)) for _, p, _, _ in ranked]
     best = None  # the best by ``score`` of those that walk continuously (ties: the first)
     for k, legs in enumerate(gaits):
@@ -332,8 +333,8 @@ def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: i
             if best is None or value > best[2]:
                 best = (k, run, value)
     out: dict[str, Any] = {"starts": len(starts), "moves": sum(c["moves"] for c in climbs),
-                           "climbs": climbs, "chained": len(met), "stand_cached": len(ranked),
-                           "run_continuously": min(len(ranked), n_continuous)}
+                           "climbs": climbs, "chained": len(met),
+                           "stand_cached": len(standing), "run_continuously": len(ranked)}
     if best is None:
         return {**out, "targets": None}
     k, run, value = best

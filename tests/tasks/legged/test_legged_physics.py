@@ -408,8 +408,10 @@ def test_broken_reference_is_a_measured_gait_that_walks_continuously(
     assert ref["climb"]["moves"] > 0 and ref["distance_per_step"] > 0.0
     climb = ref["climb"]  # how it was found: from which start, after how many moves
     assert climb["start_names"] == ["search", "intact minimal optimum"]
-    assert len(climb["climbs"]) == climb["starts"] == 2 and climb["from_start"] in (0, 1)
-    assert sum(c["moves"] for c in climb["climbs"]) == climb["moves"]
+    assert len(climb["climbs"]) == climb["starts"] == 2
+    assert climb["from_start"] == 1  # the intact optimum's climb, which drives every step
+    assert climb["stand_cached"] > climb["run_continuously"] == 16
+    assert ref["period"] == ref["targets"][:6].T.tolist()
     assert np.all(ref["targets"][:, [0, 2]] == broken.legged.initial_leg_state)
     cont = continuous_run(broken, ref["targets"])
     assert cont["stopped_at"] is None
