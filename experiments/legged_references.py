@@ -71,20 +71,17 @@ def return_optimum(physics: Any, gamma: float) -> dict[str, Any]:
     discounted return over the trial as its objective (a gait that falls: its return less
     ``FALL_COST_M`` x 100 a step it did not walk), from the body's reference gait and the
     intact optimum with the broken legs held."""
-    from qdsega.tasks.legged.gait import scripted_gait
-    from qdsega.tasks.legged.reference import reached
-    from qdsega.tasks.legged.search import FALL_COST_M, climb_reference
-    from qdsega.tasks.legged.task import LeggedTask, discounted_return, legged_params
+    from qdsega.tasks.legged.reference import intact_optimum
+    from qdsega.tasks.legged.search import FALL_COST_M, climb_reference, unwalked_steps
+    from qdsega.tasks.legged.task import discounted_return, legged_params
 
     params = legged_params(physics.legged)
 
     def score(poses: np.ndarray, stopped_at: int | None, n: int) -> float:
-        fallen = 0 if stopped_at is None else n + 1 - stopped_at
-        return discounted_return(poses, params, gamma) - 100.0 * FALL_COST_M * fallen
+        return discounted_return(poses, params, gamma) - \
+            100.0 * FALL_COST_M * unwalked_steps(stopped_at, n)
 
-    n = physics.evaluation_steps
-    intact = reached(physics, scripted_gait(LeggedTask.minimal(physics.legged, (),
-                                                               evaluation_steps=n)))
+    intact = intact_optimum(physics)
     cfg = physics.config
     reference = physics.reference()["targets"]
     starts = [reference] if np.array_equal(reference, intact) else [reference, intact]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import mujoco
@@ -38,13 +39,37 @@ def farthest_walking(physics: LeggedPhysics, gaits: list[np.ndarray], n_continuo
         run = physics.chain(legs, start)
         if run["stopped_at"] is None:
             standing.append((float(run["poses"][-1, 0]), k))
+    farthest = [k for _, k in sorted(standing, key=lambda c: (-c[0], c[1]))[:n_continuous]]
+    found = best_continuous(physics, [gaits[k] for k in farthest],
+                            lambda poses: float(poses[-1, 0]))
+    return (None if found is None else (farthest[found[0]], found[1])), len(standing)
+
+
+def best_continuous(physics: LeggedPhysics, gaits: list[np.ndarray],
+                    value: Callable[[np.ndarray], float]
+                    ) -> tuple[int, dict[str, Any], float] | None:
+    """Each gait (reached desired states ``(n, 12)``) run continuously; of those that walk
+    (no tumble, no lower-agent failure), ``(index, run, value)`` of the one whose poses
+    ``(n + 1, 3)`` have the highest ``value`` (ties: the first), None if none walks."""
     best = None
-    for _, k in sorted(standing, key=lambda c: (-c[0], c[1]))[:n_continuous]:
-        run = continuous_run(physics, gaits[k])
-        if run["stopped_at"] is None and (best is None or run["poses"][-1, 0] >
-                                          best[1]["poses"][-1, 0]):
-            best = (k, run)
-    return best, len(standing)
+    for k, legs in enumerate(gaits):
+        run = continuous_run(physics, legs)
+        if run["stopped_at"] is None:
+            v = value(run["poses"])
+            if best is None or v > best[2]:
+                best = (k, run, v)
+    return best
+
+
+def intact_optimum(physics: LeggedPhysics) -> np.ndarray:
+    """The intact body's minimal optimum (``gait.scripted_gait``, a gait that drives in
+    every step) over the trial, with this body's broken legs held: a start of the climb."""
+    from qdsega.tasks.legged.gait import scripted_gait
+    from qdsega.tasks.legged.task import LeggedTask
+
+    n = physics.evaluation_steps
+    return reached(physics, scripted_gait(LeggedTask.minimal(physics.legged, (),
+                                                             evaluation_steps=n)))
 
 
 def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
@@ -66,8 +91,8 @@ def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
     Raises:
         ValueError: no gait found stands in physics (the command line says so in a line).
     """
-    from qdsega.tasks.legged.gait import balanced_gaits, scripted_gait
-    from qdsega.tasks.legged.search import climb_reference, search_reference
+    from qdsega.tasks.legged.gait import balanced_gaits
+    from qdsega.tasks.legged.search import PERIOD, climb_reference, search_reference
     from qdsega.tasks.legged.task import LeggedTask
 
     cfg = physics.config
@@ -83,8 +108,7 @@ def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
     if search["targets"] is not None and (best is None or search["poses"][-1, 0] >
                                           best[1][-1, 0]):
         best, source = (search["targets"], search["poses"]), "search"
-    intact = reached(physics, scripted_gait(LeggedTask.minimal(physics.legged, (),
-                                                               evaluation_steps=n)))
+    intact = intact_optimum(physics)
     starts = {"intact minimal optimum": intact}
     if best is not None and not np.array_equal(best[0], intact):
         starts = {source: best[0], **starts}
@@ -106,7 +130,7 @@ def reference_gait(physics: LeggedPhysics) -> dict[str, Any]:
                          f"body has no physics reference")
     end = best[1][-1]
     ref.update(source=source, targets=best[0], poses=best[1],
-               period=best[0][:6].T.tolist(),  # each leg's states over one period, legs 1-12
+               period=best[0][:PERIOD].T.tolist(),  # each leg's states over a period, legs 1-12
                distance_per_step=float(end[0]) / n, lateral_per_step=float(end[1]) / n,
                heading_deg=float(np.degrees(end[2])))
     return ref

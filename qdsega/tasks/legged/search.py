@@ -164,7 +164,7 @@ def search_reference(physics: Any, *, n_physics: int = 128, n_continuous: int = 
     the best continuous one (``distance_per_step`` etc.), or ``None`` under ``targets``
     when none stands, with the search's counts.
     """
-    from qdsega.tasks.legged.reference import farthest_walking, initial_stance, reached
+    from qdsega.tasks.legged.reference import farthest_walking, reached
 
     n = physics.evaluation_steps
     task = LeggedTask.minimal(physics.legged, physics.broken_legs, evaluation_steps=n)
@@ -180,12 +180,7 @@ def search_reference(physics: Any, *, n_physics: int = 128, n_continuous: int = 
     order = np.lexsort((np.arange(len(roles)), -margins, -np.where(margins > 0, drives, -1)))
     order = order[:n_physics]
     chosen = [reached(physics, gait_targets(roles[i], initial, n)) for i in order]
-    start = initial_stance(physics)
-    pairs = []  # every distinct step of the chosen gaits, simulated as one batch
-    for legs in chosen:
-        before = np.vstack([start, legs[:PERIOD]])
-        pairs.extend(zip(before, legs[:PERIOD + 1], strict=True))
-    physics.steps(pairs)
+    simulate_periods(physics, chosen)
     best, standing = farthest_walking(physics, chosen, n_continuous)
     out: dict[str, Any] = {
         "candidates": int(len(roles)), "run_in_physics": int(len(chosen)),
@@ -199,6 +194,26 @@ def search_reference(physics: Any, *, n_physics: int = 128, n_continuous: int = 
             "screen_margin": float(margins[order[k]]), "poses": run["poses"],
             "distance_per_step": float(end[0]) / n, "lateral_per_step": float(end[1]) / n,
             "heading_deg": float(np.degrees(end[2]))}
+
+
+def simulate_periods(physics: Any, gaits: list[np.ndarray]) -> None:
+    """Simulate, as one batch, every step not yet cached of the gaits' (reached desired
+    states ``(>= PERIOD + 1, 12)``, repeating with ``PERIOD``) first period from the initial
+    stance: every distinct step a chain of them meets."""
+    from qdsega.tasks.legged.reference import initial_stance
+
+    start = initial_stance(physics)
+    pairs = []
+    for legs in gaits:
+        pairs.extend(zip(np.vstack([start, legs[:PERIOD]]), legs[:PERIOD + 1], strict=True))
+    physics.steps(pairs)
+
+
+def unwalked_steps(stopped_at: int | None, n: int) -> int:
+    """The steps of a trial of ``n`` a gait that stopped at ``stopped_at`` did not walk,
+    the stopping one included (0 for one that walked them all): what a fall costs a score
+    (``FALL_COST_M`` a step), so that one that walks longer is always better."""
+    return 0 if stopped_at is None else n + 1 - stopped_at
 
 
 def leg_sequences() -> np.ndarray:
@@ -240,11 +255,9 @@ Score = Callable[[np.ndarray, "int | None", int], float]
 
 
 def distance_score(poses: np.ndarray, stopped_at: int | None, n: int) -> float:
-    """The reference's objective: x [m] after the last pose; a gait that stopped at step
-    ``stopped_at`` less ``FALL_COST_M`` for each step of the ``n`` it did not walk, the
-    stopping one included, so that one that walks longer is always better."""
-    fallen = 0 if stopped_at is None else n + 1 - stopped_at
-    return float(poses[-1, 0]) - FALL_COST_M * fallen
+    """The reference's objective: x [m] after the last pose, less ``FALL_COST_M`` for each
+    step a gait that stopped did not walk (``unwalked_steps``)."""
+    return float(poses[-1, 0]) - FALL_COST_M * unwalked_steps(stopped_at, n)
 
 
 def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: int,
@@ -271,7 +284,7 @@ def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: i
     Raises:
         ValueError: a start does not repeat with ``PERIOD``.
     """
-    from qdsega.tasks.legged.reference import continuous_run, initial_stance, reached
+    from qdsega.tasks.legged.reference import best_continuous, initial_stance, reached
 
     n = physics.evaluation_steps
     task = LeggedTask.minimal(physics.legged, physics.broken_legs, evaluation_steps=n)
@@ -283,11 +296,7 @@ def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: i
     met: dict[bytes, tuple[float, np.ndarray, bool, int]] = {}
 
     def chained(periods: np.ndarray, origin: int) -> np.ndarray:
-        gaits = [reached(physics, periodic(p, PERIOD + 1)) for p in periods]
-        pairs = []
-        for legs in gaits:
-            pairs.extend(zip(np.vstack([start, legs[:PERIOD]]), legs, strict=True))
-        physics.steps(pairs)  # every new step of the batch at once
+        simulate_periods(physics, [reached(physics, periodic(p, PERIOD + 1)) for p in periods])
         out = np.empty(len(periods))
         for i, p in enumerate(periods):
             key = p.tobytes()
@@ -325,13 +334,7 @@ def climb_reference(physics: Any, starts: list[np.ndarray], *, max_iterations: i
     standing = sorted((v for v in met.values() if v[2]), key=lambda v: -v[0])
     ranked = standing[:n_continuous]
     gaits = [reached(physics, periodic(p, n)) for _, p, _, _ in ranked]
-    best = None  # the best by ``score`` of those that walk continuously (ties: the first)
-    for k, legs in enumerate(gaits):
-        run = continuous_run(physics, legs)
-        if run["stopped_at"] is None:
-            value = score(run["poses"], None, n)
-            if best is None or value > best[2]:
-                best = (k, run, value)
+    best = best_continuous(physics, gaits, lambda poses: score(poses, None, n))
     out: dict[str, Any] = {"starts": len(starts), "moves": sum(c["moves"] for c in climbs),
                            "climbs": climbs, "chained": len(met),
                            "stand_cached": len(standing), "run_continuously": len(ranked)}
