@@ -20,13 +20,20 @@ The Q-table is ``q[interior, exterior, action]``. Random numbers come from the o
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
+import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 from numba import njit
 
-from qdsega.layered import CONTINUE, MISSING, STEP_LIMIT, LowerAgentReason, Outcome
+from qdsega import numba_cache
+from qdsega.layered import MISSING, LowerAgentReason, Outcome
 
 N_OUTCOMES = int(Outcome.STEP_LIMIT) + 1  # MISSING is never counted
 N_REASONS = len(LowerAgentReason)
@@ -102,55 +109,58 @@ def cached_q_update(q: np.ndarray, s: int, e: int, a: int, reward: float, s2: in
         weight[s, e, a] = np.exp((new - top[s, e]) / temperature)
 
 
-@njit  # not cached: numba cannot cache functions that take kernels as arguments
-def _run_trials(
-    step, reset, data, q, visits, uses, outcome_counts, outcome_steps, reason_counts, next_state,
-    initial, n_trials, max_steps, alpha, gamma, temperature, env, rng, cursor, acc, top, weight,
-    cumulative,
-):
-    """The trial loop; returns True when it stopped at a transition the task must provide.
+#: the trial loop's source (``qdsega.trial_loop``), and its two lines a copy replaces
+_LOOP_SOURCE = Path(__file__).with_name("trial_loop.py")
+_KERNELS_LINE = "step = reset = observe = None  # SPECIALISE: the task's kernels\n"
+_CACHE_LINE = "CACHE = False  # SPECIALISE_CACHE: True in a copy whose kernels numba can cache\n"
+_LOOPS: dict[tuple, ModuleType] = {}  # the loops of this process, by kernels
 
-    ``cursor`` = [trial, steps so far in it, s, e, pending action or -1] and ``acc`` =
-    [total reward, total steps] carry the loop's state across such stops, so that a resumed
-    loop draws exactly the random numbers an uninterrupted one would. ``top`` and ``weight``
-    are the Boltzmann cache of ``q`` (``boltzmann_weights``): an action choice then costs
-    additions instead of one exp per action.
-    """
-    while cursor[0] < n_trials:
-        if cursor[1] == 0 and cursor[4] < 0:  # a new trial
-            cursor[3] = reset(data, env, rng)
-            cursor[2] = initial
-        outcome = STEP_LIMIT
-        while cursor[1] < max_steps:
-            s = cursor[2]
-            e = cursor[3]
-            a = cursor[4] if cursor[4] >= 0 else cached_boltzmann_choice(weight[s, e],
-                                                                         cumulative, rng)
-            s2 = next_state[a]
-            reward, code, e2, reason = step(data, s, a, s2, env, rng)
-            if code == MISSING:
-                cursor[4] = a
-                return True
-            cursor[4] = -1
-            reason_counts[reason] += 1
-            terminal = code != CONTINUE
-            cached_q_update(q, s, e, a, reward, s2, e2, terminal, alpha, gamma, temperature,
-                            top, weight)
-            visits[s, e] += 1
-            uses[a] += 1
-            acc[0] += reward
-            cursor[1] += 1
-            if terminal:
-                outcome = code
-                break
-            cursor[2] = s2
-            cursor[3] = e2
-        acc[1] += cursor[1]
-        outcome_counts[outcome] += 1
-        outcome_steps[outcome] += cursor[1]
-        cursor[0] += 1
-        cursor[1] = 0
-    return False
+
+def _kernel_import(kernel: Callable) -> str | None:
+    """``from M import N`` for a kernel that a cached loop may call: a module-level function
+    of this package, so that the package's cache directory changes when its file does."""
+    module, name = getattr(kernel, "__module__", ""), getattr(kernel, "__name__", "")
+    if module.startswith("qdsega.") and getattr(sys.modules.get(module), name, None) is kernel:
+        return f"from {module} import {name}"
+    return None
+
+
+def specialised_loops(kernels: tuple) -> ModuleType:
+    """The trial and greedy loops (``run_trials_loop``, ``greedy_loop``) compiled for the
+    task's ``(step, reset, observe)``: a copy of ``qdsega.trial_loop`` that imports them,
+    written once into numba's cache directory and compiled with ``cache=True``, so a later
+    process loads it instead of compiling. Kernels defined elsewhere (a test's) get an
+    uncached copy, compiled in this process."""
+    if kernels in _LOOPS:
+        return _LOOPS[kernels]
+    source = _LOOP_SOURCE.read_text()
+    imports = [_kernel_import(k) for k in kernels]
+    folder = numba_cache.cache_dir() / "trial_loops"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        folder = None
+    if all(imports) and folder is not None:
+        lines = "".join(f"{imp} as {role}\n" for imp, role in
+                        zip(imports, ("step", "reset", "observe"), strict=True))
+        source = source.replace(_KERNELS_LINE, lines).replace(_CACHE_LINE, "CACHE = True\n")
+        digest = hashlib.sha256(source.encode()).hexdigest()[:16]
+        path = folder / f"trial_loop_{digest}.py"
+        if not path.exists():  # an unchanged copy keeps its time stamp, which numba checks
+            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+            tmp.write_text(source)
+            os.replace(tmp, path)
+        name = f"qdsega._trial_loop_{digest}"
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    else:
+        module = ModuleType("qdsega._trial_loop_uncached")
+        exec(compile(source, str(_LOOP_SOURCE), "exec"), module.__dict__)  # noqa: S102
+        module.step, module.reset, module.observe = kernels  # read when first compiled
+    _LOOPS[kernels] = module
+    return module
 
 
 @dataclass
@@ -197,7 +207,6 @@ def run_trials(
     loop resumes where it stopped, so the result does not depend on when transitions are
     computed.
     """
-    step, reset, _ = kernels
     n_states, n_ext, n_actions = q.shape
     if next_state.shape != (n_actions,):
         raise ValueError("next_state must have one entry per action")
@@ -213,37 +222,14 @@ def run_trials(
     weight = np.empty(q.shape)
     boltzmann_weights(q, temperature, top, weight)  # q changes only in the loop from here
     cumulative = np.empty(n_actions)
-    while _run_trials(step, reset, data, q, visits, uses, counts, steps, reasons, next_state,
-                      initial, n_trials, max_steps, alpha, gamma, temperature, env, rng, cursor,
-                      acc, top, weight, cumulative):
+    loop = specialised_loops(kernels).run_trials_loop
+    while loop(data, q, visits, uses, counts, steps, reasons, next_state, initial, n_trials,
+               max_steps, alpha, gamma, temperature, env, rng, cursor, acc, top, weight,
+               cumulative):
         if provide is None:
             raise RuntimeError("a step kernel asked for a transition and no provider was given")
         data = provide(data, int(cursor[2]), int(cursor[4]))
     return LearningStats(float(acc[0]), int(acc[1]), uses, visits, counts, steps, reasons)
-
-
-@njit  # not cached (kernel arguments)
-def _greedy(step, observe, data, q, next_state, initial, max_steps, env, rng, actions, exts,
-            rewards, envs):
-    e = observe(data, env)
-    s = initial
-    envs[0] = env
-    exts[0] = e
-    for k in range(max_steps):
-        a = np.argmax(q[s, e])
-        reward, code, e2, _ = step(data, s, a, next_state[a], env, rng)
-        if code == MISSING:
-            actions[k] = a  # where it stopped: (s, a) is the transition to provide
-            return k, code, s
-        actions[k] = a
-        rewards[k] = reward
-        envs[k + 1] = env
-        exts[k + 1] = e2
-        if code != CONTINUE:
-            return k + 1, code, s
-        s = next_state[a]
-        e = e2
-    return max_steps, STEP_LIMIT, s
 
 
 @dataclass
@@ -269,15 +255,15 @@ def greedy_episode(
     ``return_data`` the kernels' data the episode ended with (every transition it needed
     provided) comes back too: ``(episode, data)``.
     """
-    step, _, observe = kernels
+    loop = specialised_loops(kernels).greedy_loop
     while True:
         env = np.array(env0, dtype=np.float64)
         actions = np.zeros(max_steps, dtype=np.int64)
         rewards = np.zeros(max_steps)
         exts = np.zeros(max_steps + 1, dtype=np.int64)
         envs = np.zeros((max_steps + 1, env.size))
-        n, code, stopped_at = _greedy(step, observe, data, q, next_state, initial, max_steps,
-                                      env, rng, actions, exts, rewards, envs)
+        n, code, stopped_at = loop(data, q, next_state, initial, max_steps, env, rng, actions,
+                                   exts, rewards, envs)
         if code != MISSING:
             episode = Episode(actions[:n], rewards[:n], exts[: n + 1], envs[: n + 1],
                               Outcome(code))

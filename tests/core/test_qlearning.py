@@ -1,10 +1,13 @@
 """Q-learning (1) reaches the known optimal Q of a tiny deterministic MDP."""
 
+import subprocess
+import sys
+
 import numpy as np
 from numba import njit
 
 from qdsega.layered import Outcome
-from qdsega.qlearning import boltzmann_choice, greedy_episode, run_trials
+from qdsega.qlearning import boltzmann_choice, greedy_episode, run_trials, specialised_loops
 
 # States 0 (start), 1, 2; action a leads to state NEXT[a]. From 1, action 1 reaches the
 # goal (+10, terminal); from 0, action 1 is a penalty (-5, terminal); the rest pay 0.
@@ -128,3 +131,40 @@ def test_the_boltzmann_cache_chooses_and_learns_as_recomputed_exps_do():
         _reference_trials(plain, 400, 30, 0.5, 0.9, temperature, rng_p)
         np.testing.assert_array_equal(cached, plain)
         assert rng_c.random() == rng_p.random()
+
+
+_CACHED_LOOP_SCRIPT = """
+import numpy as np
+from qdsega.qlearning import run_trials, specialised_loops
+from qdsega.subset import build_closed_subset
+from qdsega.tasks.legged.config import LeggedConfig
+from qdsega.tasks.legged.task import LeggedTask
+task = LeggedTask.minimal(LeggedConfig(), (), evaluation_steps=30)
+genes = np.array([[0] * 12, [1, 0] * 6, [0, 1] * 6])  # leg states 1 and 2, alternating sides
+subset = build_closed_subset(genes[1:], genes[0], task.reach)
+q = np.zeros((subset.n_states, task.n_exterior, subset.n_actions))
+run_trials(task.kernels(), task.data(subset), q, subset.next_state, initial=0, n_trials=20,
+           max_steps=5, alpha=0.5, gamma=0.9, temperature=1.0, env_size=task.env_size,
+           rng=np.random.default_rng(0))
+stats = specialised_loops(task.kernels()).run_trials_loop.stats
+print(sum(stats.cache_hits.values()), sum(stats.cache_misses.values()), float(q.sum()))
+"""
+
+
+def test_a_tasks_trial_loop_is_compiled_once_and_loaded_by_later_processes():
+    # numba cannot cache a loop that takes kernels as arguments; the loop specialised for a
+    # task's kernels (qdsega.trial_loop) can: the second process loads what the first compiled
+    runs = [subprocess.run([sys.executable, "-c", _CACHED_LOOP_SCRIPT], check=True,
+                           capture_output=True, text=True).stdout.split() for _ in range(2)]
+    hits, misses, total = runs[1]
+    assert (int(hits), int(misses)) == (1, 0)
+    assert total == runs[0][2] and float(total) != 0.0  # the same learning, and some learning
+
+
+def test_kernels_from_outside_the_package_get_a_loop_of_their_own():
+    # a test's kernels are not cached (an edit to the test would not change the package's
+    # cache directory), and each set of kernels has its own loop
+    own = specialised_loops(KERNELS)
+    assert own is specialised_loops(KERNELS)
+    assert own is not specialised_loops((_lazy_step, _reset, _observe))
+    assert own.step is _step and own.run_trials_loop.stats.cache_path is None
