@@ -20,6 +20,7 @@ The Q-table is ``q[interior, exterior, action]``. Random numbers come from the o
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import importlib.util
 import os
@@ -196,7 +197,8 @@ def run_trials(
     kernels: tuple, data: tuple, q: np.ndarray, next_state: np.ndarray, *, initial: int,
     n_trials: int, max_steps: int, alpha: float, gamma: float, temperature: float,
     env_size: int, rng: np.random.Generator,
-    provide: Callable[[tuple, int, int], tuple] | None = None,
+    provide: Callable[..., tuple] | None = None,
+    guess: Callable[[tuple, int, int], tuple | None] | None = None,
 ) -> LearningStats:
     """Run ``n_trials`` Q-learning trials in place on ``q`` ``(n_states, n_exterior, n_actions)``.
 
@@ -206,6 +208,12 @@ def run_trials(
     use): the loop stops there, ``provide(data, s, a)`` returns the data with it, and the
     loop resumes where it stopped, so the result does not depend on when transitions are
     computed.
+
+    ``guess(data, s, a)`` (optional) returns the data with a guess of the missing (s, a)
+    filled in, or None. The loop is then run on a copy of its state with the guess to its
+    next stop (s', a'), and ``provide(data, s, a, ahead=[(s', a')])`` computes both in one
+    batch: where the guess was right, the real loop passes (s', a') without stopping. Only
+    copies see the guess; the learning is the same bit for bit with or without it.
     """
     n_states, n_ext, n_actions = q.shape
     if next_state.shape != (n_actions,):
@@ -228,7 +236,21 @@ def run_trials(
                cumulative):
         if provide is None:
             raise RuntimeError("a step kernel asked for a transition and no provider was given")
-        data = provide(data, int(cursor[2]), int(cursor[4]))
+        s, a = int(cursor[2]), int(cursor[4])
+        guessed = guess(data, s, a) if guess is not None else None
+        if guessed is None:
+            data = provide(data, s, a)
+            continue
+        state = [copy.deepcopy(x) for x in (q, visits, uses, counts, steps, reasons, env, rng,
+                                             cursor, acc, top, weight)]
+        (q2, visits2, uses2, counts2, steps2, reasons2, env2, rng2, cursor2, acc2, top2,
+         weight2) = state
+        ahead = []
+        if loop(guessed, q2, visits2, uses2, counts2, steps2, reasons2, next_state, initial,
+                n_trials, max_steps, alpha, gamma, temperature, env2, rng2, cursor2, acc2, top2,
+                weight2, np.empty(n_actions)) and (cursor2[2], cursor2[4]) != (s, a):
+            ahead.append((int(cursor2[2]), int(cursor2[4])))
+        data = provide(data, s, a, ahead=ahead) if ahead else provide(data, s, a)
     return LearningStats(float(acc[0]), int(acc[1]), uses, visits, counts, steps, reasons)
 
 

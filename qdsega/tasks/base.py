@@ -11,6 +11,7 @@ they only grow, and what they hold never changes a result.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -47,12 +48,20 @@ class Task(ABC):
     def data(self, subset: ClosedSubset) -> tuple:
         """The arrays the kernels need for this generation's closed subset."""
 
-    def provide(self, data: tuple, s: int, a: int) -> tuple:
-        """The kernels' data with the transition (s, a) computed (see ``run_trials``).
+    def provide(self, data: tuple, s: int, a: int, *,
+                ahead: Sequence[tuple[int, int]] = ()) -> tuple:
+        """The kernels' data with the transition (s, a) computed (see ``run_trials``), and
+        the transitions ``ahead`` too (the trials' likely next stops, from ``guess``).
 
         Only a task whose step kernel can answer ``Outcome.MISSING`` needs this.
         """
         raise RuntimeError(f"{type(self).__name__} computes every transition in its kernel")
+
+    def guess(self, data: tuple, s: int, a: int) -> tuple | None:
+        """The kernels' data with a guess of the missing transition (s, a) filled in, with
+        which the trials find their next stop to compute ahead (``run_trials``); None: no
+        guess (the default)."""
+        return None
 
     def metrics(
         self, subset: ClosedSubset, q: np.ndarray, stats: LearningStats,
@@ -90,8 +99,15 @@ class BackendTask(Task):
     def data(self, subset: ClosedSubset) -> NamedTuple:
         return self.backend.data(subset, self.params)
 
-    def provide(self, data: NamedTuple, s: int, a: int) -> NamedTuple:
+    def provide(self, data: NamedTuple, s: int, a: int, *,
+                ahead: Sequence[tuple[int, int]] = ()) -> NamedTuple:
+        if ahead:  # only a backend that guesses is given transitions ahead
+            return self.backend.provide(data, s, a, ahead=ahead)
         return self.backend.provide(data, s, a)
+
+    def guess(self, data: NamedTuple, s: int, a: int) -> NamedTuple | None:
+        guess = getattr(self.backend, "guess", None)
+        return guess(data, s, a) if guess is not None else None
 
     def describe(self) -> dict[str, Any]:
         return self.backend.describe()

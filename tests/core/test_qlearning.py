@@ -168,3 +168,52 @@ def test_kernels_from_outside_the_package_get_a_loop_of_their_own():
     assert own is specialised_loops(KERNELS)
     assert own is not specialised_loops((_lazy_step, _reset, _observe))
     assert own.step is _step and own.run_trials_loop.stats.cache_path is None
+
+
+@njit
+def _guessing_step(data, s, a, s_next, env, rng):
+    # data[2][s, a]: 1 known, 0 missing, 2 guessed (the guess: data[3], data[4])
+    if data[2][s, a] == 0:
+        return 0.0, -1, 0, 0  # Outcome.MISSING
+    if data[2][s, a] == 2:
+        return data[3][s, a], data[4][s, a], 0, 0
+    return data[0][s, a], data[1][s, a], 0, 0
+
+
+def test_a_guess_of_missing_transitions_changes_nothing_but_the_stops():
+    # a right guess lets the loop find its next stop and have it computed in the same
+    # batch; a wrong one costs a transition computed ahead; the learning is the same
+    def run(guess_kind):
+        batches = []
+
+        def provide(data, s, a, ahead=()):
+            batches.append([(s, a), *ahead])
+            known = data[2].copy()
+            for s_, a_ in batches[-1]:
+                known[s_, a_] = 1
+            return (*data[:2], known, *data[3:])
+
+        def guess(data, s, a):
+            known = data[2].copy()
+            known[s, a] = 2
+            return (*data[:2], known, *data[3:])
+
+        wrong = (np.zeros_like(REWARD), np.zeros_like(CODE))  # never terminal, pays 0
+        data = (REWARD, CODE, np.zeros((3, 3), np.int64),
+                *((REWARD, CODE) if guess_kind == "right" else wrong))
+        q = np.zeros((3, 1, 3))
+        rng = np.random.default_rng(11)
+        stats = run_trials((_guessing_step, _reset, _observe), data, q, NEXT, initial=0,
+                           n_trials=300, max_steps=6, alpha=0.5, gamma=0.9, temperature=5.0,
+                           env_size=1, rng=rng, provide=provide,
+                           guess=None if guess_kind == "none" else guess)
+        return q, stats.total_reward, rng.random(), batches
+
+    plain, right, wrong = run("none"), run("right"), run("wrong")
+    for other in (right, wrong):
+        np.testing.assert_array_equal(other[0], plain[0])
+        assert other[1:3] == plain[1:3]
+    asked = {p for b in plain[3] for p in b}
+    assert all(len(b) == 1 for b in plain[3]) and len(plain[3]) == len(asked) >= 4
+    assert len(right[3]) < len(plain[3])  # stops saved: a batch of two where guessed right
+    assert any(len(b) == 2 for b in wrong[3])

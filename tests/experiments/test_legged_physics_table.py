@@ -68,6 +68,18 @@ def test_a_runs_row_holds_issue_12s_numbers(tmp_path):
     assert not today["target_met"]  # 0.70 before the failure: judged on the table's numbers
 
 
+def test_settings_of_speed_alone_do_not_stop_a_conversion(tmp_path):
+    # a run whose physics section has fields that change no result (SPEED_ONLY_PHYSICS,
+    # e.g. the steps simulated ahead, added after the table) converts over an older table
+    run = make_run(tmp_path / "run")
+    config = exp.read_json(run / "config.json")
+    config["physics"] = {**PHYSICS, "nthread": 1, "simulate_ahead": True,
+                         "ahead_tumble_margin_m": 0.01}
+    write_json(run / "config.json", config)
+    refs = exp.read_references(references(tmp_path / "refs.json", nthread=2))
+    assert exp.run_row(run, refs)["ratio_before_today"] == pytest.approx(0.042 / 0.060)
+
+
 @pytest.mark.parametrize("kwargs", [{"heading_last": 12.0}, {"broken_start": 0.026},
                                     {"last": 150}])
 def test_the_target_needs_the_ratio_the_heading_and_a_finished_run(tmp_path, kwargs):

@@ -179,6 +179,15 @@ class LeggedPhysicsConfig:
         25, "physics steps (100 ms) between checks of whether a step's verdict is known: "
         "half the learning's new steps fall, most within 80 ms; a check costs ~0.3 ms. "
         "Results do not depend on it (tested)")
+    simulate_ahead: bool = choice(
+        True, "when the trials stop at a missing step, guess its verdict, run a copy of the "
+        "loop to its next stop and simulate that step in the same batch, on the second "
+        "thread (qlearning.run_trials): the same results (tested); 33 % less generation "
+        "time in selective seed 2's first 5 generations alone, 1.5 % more physics steps")
+    ahead_tumble_margin_m: float = choice(
+        0.01, "the guess: a step whose support margin (search.support_margins) is below "
+        "this tumbles, else it stands still: right for 95.6 % of the 3912 steps the first "
+        "two generations of selective seed 1 asked for (0 m: 92.7 %, 20 mm: 95.3 %)")
 
     def __post_init__(self) -> None:
         if self.still_step_order not in ("lift_first", "support_first"):
@@ -190,6 +199,11 @@ class LeggedPhysicsConfig:
                self.first_settle_s) <= 0 or self.nthread < 1 or self.check_every_steps < 1:
             raise ValueError("tolerances, settling times, the timeout, nthread and "
                              "check_every_steps must be > 0")
+
+
+#: the physics section's fields that change how fast a result comes, never the result (each
+#: tested: a step's batch and threads, the check interval, the steps simulated ahead)
+SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "simulate_ahead", "ahead_tumble_margin_m")
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ import copy
 import dataclasses
 import json
 import math
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import mujoco
@@ -37,8 +38,15 @@ from qdsega.sim.models import compile_mjcf, mjcf_digest
 from qdsega.sim.rollout import STATE_SPEC
 from qdsega.subset import ClosedSubset
 from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
+from qdsega.tasks.legged.search import gait_margins
 from qdsega.tasks.legged.simulator import TransitionSimulator, body_delta, scene, torso_pose
-from qdsega.tasks.legged.task import LeggedParams, broken_mask, observe_bearing, step_reward
+from qdsega.tasks.legged.task import (
+    LeggedParams,
+    broken_mask,
+    foot_positions,
+    observe_bearing,
+    step_reward,
+)
 
 
 class LeggedSteps(NamedTuple):
@@ -73,10 +81,20 @@ def transition_cache() -> TransitionCache:
                                    "reason": (np.int64, ())})
 
 
+#: ``pair_index`` entries of a missing step that ``LeggedPhysics.guess`` filled in, only in
+#: the copies that look for the trials' next stop: it stands still, or it tumbles
+GUESS_STANDS = -2
+GUESS_TUMBLES = -3
+
+
 @njit(cache=True)
 def _step(data, s, a, s_next, env, rng):
     pair = data.pair_index[s, a]
     if pair < 0:
+        if pair == GUESS_STANDS:
+            return 0.0, CONTINUE, observe_bearing(data, env), REACHED
+        if pair == GUESS_TUMBLES:
+            return data.params.tumble_penalty, PENALTY, observe_bearing(data, env), REACHED
         return 0.0, MISSING, 0, REACHED
     delta = data.steps.delta
     x0, y0, th0 = env[0], env[1], env[2]
@@ -117,6 +135,7 @@ class LeggedPhysics:
         self.cache = transition_cache()
         self.stances: dict[bytes, tuple[np.ndarray, bool]] = {}
         self._reference: dict[str, Any] | None = None
+        self._screen: tuple | None = None  # guess's support screen: hips, feet, swing, com
 
     def step_kernel(self) -> Any:
         return _step
@@ -212,8 +231,28 @@ class LeggedPhysics:
             data.pair_index[s, a] = row
         return data._replace(steps=self.table())
 
-    def provide(self, data: LeggedPhysicsData, s: int, a: int) -> LeggedPhysicsData:
-        return self._provide(data, [(s, a)])
+    def provide(self, data: LeggedPhysicsData, s: int, a: int, *,
+                ahead: Sequence[tuple[int, int]] = ()) -> LeggedPhysicsData:
+        return self._provide(data, [(s, a), *ahead])
+
+    def guess(self, data: LeggedPhysicsData, s: int, a: int) -> LeggedPhysicsData | None:
+        """The data with the missing step (s, a) guessed (``qlearning.run_trials``): it
+        tumbles where its support margin is below ``ahead_tumble_margin_m`` or its stance
+        falls on its own, else it stands still; None with ``simulate_ahead`` off."""
+        if not self.config.simulate_ahead:
+            return None
+        if self._screen is None:
+            hip_x, foot_y, _ = foot_positions(self.legged)
+            self._screen = (hip_x, foot_y, self.legged.swing, *self.com_offset())
+        before, after = data.states[s], data.states[data.next_state[a]]
+        broken = broken_mask(self.broken_legs)
+        margin = gait_margins(np.where(broken, 0, after)[None, None, :],
+                          np.where(broken, 0, before), *self._screen)[0]
+        stance = self.stances.get(transition_key(before))
+        falls = margin < self.config.ahead_tumble_margin_m or (stance is not None and stance[1])
+        pair_index = data.pair_index.copy()
+        pair_index[s, a] = GUESS_TUMBLES if falls else GUESS_STANDS
+        return data._replace(pair_index=pair_index)
 
     def chain(self, legs: np.ndarray, start: np.ndarray) -> dict[str, Any]:
         """Follow reached leg states ``(n, 12)`` (1-4) from the stance ``start`` on cached

@@ -109,7 +109,10 @@ def gait_targets(roles: np.ndarray, initial: int, n_steps: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def _margins(states, initial, hip_x, foot_y, swing, com_x, com_y):
+def gait_margins(states, initial, hip_x, foot_y, swing, com_x, com_y):
+    """The smallest support margin [m] of each gait ``states`` ``(n, n_steps, 12)`` (leg
+    states 1-4, 0 broken) from the stance ``initial`` ``(12,)``: ``support_margins``' screen
+    on the body's geometry (hips' x, feet's y, the swing, the centre of mass)."""
     n, n_steps, n_legs = states.shape
     out = np.full(n, np.inf)
     xs = np.empty(n_legs)
@@ -149,7 +152,7 @@ def support_margins(task: LeggedTask, targets: np.ndarray, *,
     hip_x, foot_y, _ = foot_positions(task.config)
     states = np.where(task.broken, 0, np.asarray(targets)).astype(np.int64)
     initial = np.where(task.broken, 0, task.initial_state + 1).astype(np.int64)
-    return _margins(states, initial, hip_x, foot_y, task.config.swing, float(com[0]),
+    return gait_margins(states, initial, hip_x, foot_y, task.config.swing, float(com[0]),
                     float(com[1]))
 
 
