@@ -203,30 +203,31 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--preset {args.preset} is the legged robot's only: leave arm out of --which")
     result = {"machine": {"cpus": os.cpu_count(), "processor": platform.processor()},
               "versions": versions()}
-    if "arm" in which:
-        result["arm"] = bench_arm(args.case, args.preset, args.seed)
-    if "legged" in which:
-        result["legged"] = bench_legged(args.preset, args.seed)
-    if "physics-rates" in which:
-        result["physics_rates"] = bench_arm_physics_rates()
-    if "legged-physics-rates" in which:
-        result["legged_physics_rates"] = bench_legged_physics_rates()
-    if "arm-physics" in which:
-        result["arm_physics"] = bench_arm_physics(args.case, args.preset, args.seed)
-    if "legged-physics" in which:
-        result["legged_physics"] = bench_legged_physics(args.preset, args.seed)
-    if "sweep" in which:
-        result["sweep"] = bench_sweep()
-    for robot in ("arm", "legged"):
-        if f"compare-{robot}" in which:
-            result[f"compare_{robot}"] = bench_compare_models(robot)
     args.out.mkdir(parents=True, exist_ok=True)
-    write_json(args.out / "benchmark.json", result)
-    for name, r in result.items():
-        if name in ("machine", "versions"):
-            continue
-        print(f"{r['benchmark']}: " + ", ".join(f"{k} {v}" for k, v in r.items()
-                                                 if k != "benchmark"))
+    parts = {
+        "arm": ("arm", lambda: bench_arm(args.case, args.preset, args.seed)),
+        "legged": ("legged", lambda: bench_legged(args.preset, args.seed)),
+        "physics-rates": ("physics_rates", bench_arm_physics_rates),
+        "legged-physics-rates": ("legged_physics_rates", bench_legged_physics_rates),
+        "arm-physics": ("arm_physics",
+                        lambda: bench_arm_physics(args.case, args.preset, args.seed)),
+        "legged-physics": ("legged_physics",
+                           lambda: bench_legged_physics(args.preset, args.seed)),
+        "sweep": ("sweep", bench_sweep),
+        "compare-arm": ("compare_arm", lambda: bench_compare_models("arm")),
+        "compare-legged": ("compare_legged", lambda: bench_compare_models("legged")),
+    }
+    todo = [w for w in known if w in which]
+    for i, part in enumerate(todo, start=1):
+        name, bench = parts[part]
+        print(f"[{i}/{len(todo)}] {part} ...", flush=True)
+        start = time.perf_counter()
+        r = result[name] = bench()
+        # each part's line as it ends, and the file so far: a long benchmark that fails
+        # late keeps what it measured
+        print(f"[{i}/{len(todo)}] {r['benchmark']} ({time.perf_counter() - start:.0f} s): "
+              + ", ".join(f"{k} {v}" for k, v in r.items() if k != "benchmark"), flush=True)
+        write_json(args.out / "benchmark.json", result)
     print(before_and_now(result))
     return 0
 

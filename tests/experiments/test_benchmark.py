@@ -34,3 +34,24 @@ def test_mujoco_timers_split_a_step_into_its_stages():
     assert out["step_us"] > 0 and out["forward_us"] <= out["step_us"]
     assert out["position_us"] <= out["forward_us"]
     assert out["python_loop_us"] >= out["step_us"]
+
+
+def test_each_part_is_reported_and_kept_as_it_ends(tmp_path, monkeypatch, capsys):
+    import pytest
+
+    from experiments import benchmark
+    from qdsega.io import read_json
+
+    def failing():
+        raise RuntimeError("the machine went away")
+
+    monkeypatch.setattr(benchmark, "bench_arm_physics_rates",
+                        lambda: {"benchmark": "arm rates", "batch1_ratio": 0.8})
+    monkeypatch.setattr(benchmark, "bench_legged_physics_rates", failing)
+    with pytest.raises(RuntimeError):
+        benchmark.main(["--which", "physics-rates,legged-physics-rates", "--out", str(tmp_path)])
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "[1/2] physics-rates ..."
+    assert out[1].startswith("[1/2] arm rates (") and out[1].endswith("batch1_ratio 0.8")
+    assert out[2] == "[2/2] legged-physics-rates ..."
+    assert read_json(tmp_path / "benchmark.json")["physics_rates"]["batch1_ratio"] == 0.8
