@@ -218,6 +218,8 @@ def main(argv: list[str] | None = None) -> int:
         "compare-legged": ("compare_legged", lambda: bench_compare_models("legged")),
     }
     todo = [w for w in known if w in which]
+    # which parts this file holds, so one that a late failure cut short says so
+    result["parts"] = {"asked": todo, "done": []}
     for i, part in enumerate(todo, start=1):
         name, bench = parts[part]
         print(f"[{i}/{len(todo)}] {part} ...", flush=True)
@@ -227,6 +229,7 @@ def main(argv: list[str] | None = None) -> int:
         # late keeps what it measured
         print(f"[{i}/{len(todo)}] {r['benchmark']} ({time.perf_counter() - start:.0f} s): "
               + ", ".join(f"{k} {v}" for k, v in r.items() if k != "benchmark"), flush=True)
+        result["parts"]["done"].append(part)
         write_json(args.out / "benchmark.json", result)
     print(before_and_now(result))
     return 0

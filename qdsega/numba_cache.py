@@ -11,6 +11,7 @@ after a digest of every source file of the package, any edit starts from an empt
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import sys
@@ -28,10 +29,19 @@ def sources_digest(root: Path = PACKAGE) -> str:
     return digest.hexdigest()[:16]
 
 
+@functools.cache
+def _package_digest() -> str:
+    """The package's digest as its sources were when first asked: a process's compiled
+    functions are those of the sources it imported, even if the files are edited while it
+    runs (a Dask worker's)."""
+    return sources_digest(PACKAGE)
+
+
 def cache_dir(root: Path = PACKAGE) -> Path:
     """``$XDG_CACHE_HOME`` (or ``~/.cache``) ``/qdsega/numba/<sources digest>``."""
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "qdsega" / "numba" / sources_digest(root)
+    return base / "qdsega" / "numba" / (_package_digest() if root == PACKAGE
+                                        else sources_digest(root))
 
 
 def isolate() -> None:
@@ -48,3 +58,11 @@ def isolate() -> None:
     os.environ["NUMBA_CACHE_DIR"] = str(where)  # numba reads it on import; children inherit
     if "numba" in sys.modules:  # imported already: its config was read before
         sys.modules["numba"].config.CACHE_DIR = str(where)
+
+
+def loops_dir() -> Path:
+    """Where ``qlearning.specialised_loops`` writes its copies of the trial loop: in
+    ``NUMBA_CACHE_DIR`` (``isolate``'s, or the user's), in a folder of this version of the
+    sources, as a copy's compiled code holds the kernels it imports."""
+    base = os.environ.get("NUMBA_CACHE_DIR")
+    return (Path(base) if base else cache_dir()) / "trial_loops" / _package_digest()

@@ -25,8 +25,9 @@ import hashlib
 import importlib.util
 import os
 import sys
+import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from types import ModuleType
 
@@ -135,8 +136,10 @@ def specialised_loops(kernels: tuple) -> ModuleType:
     if kernels in _LOOPS:
         return _LOOPS[kernels]
     source = _LOOP_SOURCE.read_text()
+    if _KERNELS_LINE not in source or _CACHE_LINE not in source:  # an edit of trial_loop.py
+        raise RuntimeError(f"{_LOOP_SOURCE} lacks the lines a specialised copy replaces")
     imports = [_kernel_import(k) for k in kernels]
-    folder = numba_cache.cache_dir() / "trial_loops"
+    folder = numba_cache.loops_dir()
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:
@@ -147,10 +150,12 @@ def specialised_loops(kernels: tuple) -> ModuleType:
         source = source.replace(_KERNELS_LINE, lines).replace(_CACHE_LINE, "CACHE = True\n")
         digest = hashlib.sha256(source.encode()).hexdigest()[:16]
         path = folder / f"trial_loop_{digest}.py"
-        if not path.exists():  # an unchanged copy keeps its time stamp, which numba checks
-            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-            tmp.write_text(source)
-            os.replace(tmp, path)
+        # an unchanged copy is not rewritten: it keeps its time stamp, which numba checks
+        if not path.exists() or path.read_text() != source:
+            with tempfile.NamedTemporaryFile("w", dir=folder, suffix=".tmp",
+                                             delete=False) as tmp:
+                tmp.write(source)
+            os.replace(tmp.name, path)
         name = f"qdsega._trial_loop_{digest}"
         spec = importlib.util.spec_from_file_location(name, path)
         module = importlib.util.module_from_spec(spec)
@@ -164,9 +169,9 @@ def specialised_loops(kernels: tuple) -> ModuleType:
     return module
 
 
-@dataclass
+@dataclass(eq=False)
 class LearningStats:
-    """What one generation's learning trials did."""
+    """What one generation's learning trials did (equal: every count the same)."""
 
     total_reward: float
     total_steps: int
@@ -175,6 +180,14 @@ class LearningStats:
     outcome_counts: np.ndarray  # (N_OUTCOMES,) trials per Outcome (STEP_LIMIT included)
     outcome_steps: np.ndarray  # (N_OUTCOMES,) steps of the trials with each outcome
     reason_counts: np.ndarray  # (N_REASONS,) steps per lower agents' answer (LowerAgentReason)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, LearningStats):
+            return NotImplemented
+        return all(np.array_equal(getattr(self, f.name), getattr(other, f.name))
+                   for f in fields(self))
+
+    __hash__ = None  # mutable arrays: not a dict key
 
     @property
     def gain(self) -> float:

@@ -4,10 +4,18 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from numba import njit
 
+from qdsega import qlearning
 from qdsega.layered import Outcome
-from qdsega.qlearning import boltzmann_choice, greedy_episode, run_trials, specialised_loops
+from qdsega.qlearning import (
+    LearningStats,
+    boltzmann_choice,
+    greedy_episode,
+    run_trials,
+    specialised_loops,
+)
 
 # States 0 (start), 1, 2; action a leads to state NEXT[a]. From 1, action 1 reaches the
 # goal (+10, terminal); from 0, action 1 is a penalty (-5, terminal); the rest pay 0.
@@ -170,6 +178,29 @@ def test_kernels_from_outside_the_package_get_a_loop_of_their_own():
     assert own.step is _step and own.run_trials_loop.stats.cache_path is None
 
 
+def test_a_trial_loop_without_the_lines_a_copy_replaces_is_refused(tmp_path, monkeypatch):
+    # an edit of trial_loop.py that drops a marked line would leave a copy without its
+    # kernels or uncached, silently
+    edited = tmp_path / "trial_loop.py"
+    edited.write_text(qlearning._LOOP_SOURCE.read_text().replace(qlearning._CACHE_LINE, ""))
+    monkeypatch.setattr(qlearning, "_LOOP_SOURCE", edited)
+    monkeypatch.setattr(qlearning, "_LOOPS", {})
+    with pytest.raises(RuntimeError, match="lacks the lines"):
+        specialised_loops(KERNELS)
+
+
+def test_learning_stats_are_equal_only_where_every_count_is():
+    def stats():
+        return LearningStats(1.0, 2, np.zeros(3), np.zeros((2, 2)), np.zeros(4), np.zeros(4),
+                             np.zeros(5))
+
+    assert stats() == stats()
+    for name in ("uses", "visits", "reason_counts"):
+        other = stats()
+        getattr(other, name).flat[0] = 1
+        assert other != stats(), name
+
+
 @njit
 def _guessing_step(data, s, a, s_next, env, rng):
     # data[2][s, a]: 1 known, 0 missing, 2 guessed (the guess: data[3], data[4])
@@ -207,12 +238,13 @@ def test_a_guess_of_missing_transitions_changes_nothing_but_the_stops():
                            n_trials=300, max_steps=6, alpha=0.5, gamma=0.9, temperature=5.0,
                            env_size=1, rng=rng, provide=provide,
                            guess=None if guess_kind == "none" else guess)
-        return q, stats.total_reward, rng.random(), batches
+        return q, stats, rng.random(), batches
 
     plain, right, wrong = run("none"), run("right"), run("wrong")
     for other in (right, wrong):
         np.testing.assert_array_equal(other[0], plain[0])
-        assert other[1:3] == plain[1:3]
+        assert other[1] == plain[1]  # every count: visits and uses feed the fitness
+        assert other[2] == plain[2]
     asked = {p for b in plain[3] for p in b}
     assert all(len(b) == 1 for b in plain[3]) and len(plain[3]) == len(asked) >= 4
     assert len(right[3]) < len(plain[3])  # stops saved: a batch of two where guessed right

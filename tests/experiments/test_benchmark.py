@@ -54,4 +54,8 @@ def test_each_part_is_reported_and_kept_as_it_ends(tmp_path, monkeypatch, capsys
     assert out[0] == "[1/2] physics-rates ..."
     assert out[1].startswith("[1/2] arm rates (") and out[1].endswith("batch1_ratio 0.8")
     assert out[2] == "[2/2] legged-physics-rates ..."
-    assert read_json(tmp_path / "benchmark.json")["physics_rates"]["batch1_ratio"] == 0.8
+    kept = read_json(tmp_path / "benchmark.json")
+    assert kept["physics_rates"]["batch1_ratio"] == 0.8
+    # the file says it was cut short
+    assert kept["parts"] == {"asked": ["physics-rates", "legged-physics-rates"],
+                             "done": ["physics-rates"]}

@@ -241,7 +241,7 @@ class LeggedPhysics:
         falls on its own, else it stands still; None with ``simulate_ahead`` off."""
         if not self.config.simulate_ahead:
             return None
-        if self._screen is None:
+        if self._screen is None:  # on the first stop: com_offset settles a stance in MuJoCo
             hip_x, foot_y, _ = foot_positions(self.legged)
             self._screen = (hip_x, foot_y, self.legged.swing, *self.com_offset())
         before, after = data.states[s], data.states[data.next_state[a]]

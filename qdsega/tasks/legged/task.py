@@ -117,6 +117,9 @@ class LeggedBackend(Protocol):
     def data(self, subset: ClosedSubset, params: LeggedParams) -> NamedTuple: ...
 
     def provide(self, data: NamedTuple, s: int, a: int) -> NamedTuple: ...
+    # optional (``BackendTask`` looks for them): ``provide(..., ahead=[(s, a), ...])``
+    # computes the transitions ahead in the same batch, and ``guess(data, s, a)`` gives the
+    # data with a missing transition guessed (``qlearning.run_trials``); physics has both
 
     def optimal_distance_per_step(self) -> float: ...
 

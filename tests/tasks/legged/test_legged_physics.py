@@ -852,8 +852,9 @@ def test_steps_simulated_ahead_change_nothing_but_the_stops() -> None:
                            n_trials=150, max_steps=8, alpha=0.5, gamma=0.9, temperature=5.0,
                            env_size=task.env_size, rng=trials, provide=provide,
                            guess=task.guess)
-        out[ahead] = (q, stats.total_reward, stats.total_steps, trials.random(), batches)
+        out[ahead] = (q, stats, trials.random(), batches)
     np.testing.assert_array_equal(out[True][0], out[False][0])
-    assert out[True][1:4] == out[False][1:4]
-    assert set(out[False][4]) == {1} and len(out[False][4]) >= 20
-    assert len(out[True][4]) < 0.65 * len(out[False][4])  # measured: 122 of 240
+    assert out[True][1] == out[False][1]  # every count: they feed the fitness, the GA
+    assert out[True][2] == out[False][2]
+    assert set(out[False][3]) == {1} and len(out[False][3]) >= 20
+    assert len(out[True][3]) < 0.65 * len(out[False][3])  # measured: 122 of 240
