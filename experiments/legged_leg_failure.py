@@ -38,6 +38,7 @@ from qdsega.tasks.legged.config import (
     DEFAULT_PRESET,
     MINIMAL_MODELS,
     PRESETS,
+    SPEED_ONLY_PHYSICS,
     parse_legs,
 )
 from qdsega.tasks.legged.stance import check_can_stand
@@ -106,6 +107,7 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
         n_generations=cfg.n_generations, out=out, record=record, qdsega=qd, ga=preset.ga,
         seed=cfg.seed, record_at=cfg.recorded_generations(),
         label=f"legged seed {cfg.seed} ({cfg.backend})",
+        speed_only=tuple(f"physics.{name}" for name in SPEED_ONLY_PHYSICS),
         on_record=_video_hook(out, {cfg.generations_before, cfg.n_generations})
         if cfg.video else None,
     )

@@ -9,6 +9,7 @@ import hashlib
 import json
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,9 +32,14 @@ class RunDirError(ValueError):
     """The output directory cannot be used as asked (finished, foreign, or not resumable)."""
 
 
-def config_digest(record: dict[str, Any]) -> str:
-    """A stable digest of the run's configuration (package versions excluded)."""
+def config_digest(record: dict[str, Any], *, ignore: Sequence[str] = ()) -> str:
+    """A stable digest of the run's configuration (package versions excluded, and the
+    settings ``ignore`` names as ``"section.field"``, present or not)."""
     core = {k: v for k, v in record.items() if k != "versions"}
+    for path in ignore:
+        section, _, name = path.partition(".")
+        if isinstance(core.get(section), dict):
+            core[section] = {k: v for k, v in core[section].items() if k != name}
     return hashlib.sha256(json.dumps(core, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -44,11 +50,14 @@ def why(err: BaseException) -> str:
 
 
 def check_out_dir(out: Path, record: dict[str, Any], resume: bool, *,
-                  locked: bool = False) -> None:
+                  locked: bool = False, speed_only: Sequence[str] = ()) -> None:
     """Refuse a directory that would lose or mix results, or cannot be written; leaves
     nothing behind (the write test is a directory made and removed at once).
 
     ``locked``: the caller holds the directory's lock (skips the test for another process).
+    ``speed_only``: settings (``"section.field"``) that change how fast a run goes and
+    nothing it computes: a run resumes under other values of them, or without them (a run
+    begun before they existed).
 
     Raises:
         RunDirError: ``out`` is not a directory or cannot be written in; is in use by
@@ -75,11 +84,11 @@ def check_out_dir(out: Path, record: dict[str, Any], resume: bool, *,
             raise RunDirError(f"--out {out} holds an unfinished run; add --resume to continue "
                               "it")
         try:
-            digest = config_digest(read_json(out / CONFIG))
+            digest = config_digest(read_json(out / CONFIG), ignore=speed_only)
         except Exception as err:  # whatever is wrong, the file is unusable
             raise RunDirError(f"{out / CONFIG} is damaged ({why(err)}): the run cannot be "
                               "resumed; choose a new --out") from None
-        if digest != config_digest(record):
+        if digest != config_digest(record, ignore=speed_only):
             raise RunDirError(f"--out {out} holds a run of another configuration; cannot "
                               "resume")
     check_writable(out)

@@ -110,6 +110,10 @@ class Run:
     #: the task whose trials shadow generation g's (``learn_generation``'s ``shadow``: e.g.
     #: the minimal backend beside physics), their columns ``shadow_*`` in its row; None: none
     shadow_for: Callable[[int], Task] | None = None
+    #: settings (``"section.field"`` of ``record``) that change only how fast the run goes
+    #: (threads, say): ``--resume`` continues a run begun under other values of them, whose
+    #: ``config.json`` stays the record it began with (``rundir.check_out_dir``)
+    speed_only: tuple[str, ...] = ()
 
     @classmethod
     def with_change(cls, *, before: Task, after: Task, generations_before: int,
@@ -125,7 +129,7 @@ class Run:
             "generation": np.array(generation),
             "population": population,
             "rng_state": np.array(json.dumps(rng.bit_generator.state)),
-            "config_digest": np.array(config_digest(self.record)),
+            "config_digest": np.array(self._begun_as()),
         }
         if memory is not None:
             arrays.update(mem_states=memory.states, mem_actions=memory.actions, mem_q=memory.q,
@@ -145,9 +149,17 @@ class Run:
     def check(self, *, resume: bool) -> None:
         """Everything ``run`` would refuse, refused now, reading only (see ``check_out_dir``;
         with ``resume``, the checkpoint and the files it continues are read and checked)."""
-        check_out_dir(self.out, self.record, resume)
+        check_out_dir(self.out, self.record, resume, speed_only=self.speed_only)
         if resume and (self.out / CHECKPOINT).exists():
             self._resumed()
+
+    def _begun_as(self) -> str:
+        """The digest of the configuration the run began with: its ``config.json``, which
+        a resumed run keeps (it may differ from ``record`` in ``speed_only`` settings)."""
+        try:
+            return config_digest(read_json(self.out / CONFIG))
+        except FileNotFoundError:  # not written yet
+            return config_digest(self.record)
 
     def _check_planted(self) -> None:
         """Refuses planted individuals that the first population cannot hold."""
@@ -185,7 +197,7 @@ class Run:
                                 ck["mem_visits"])
         except Exception as err:  # a damaged zip fails in many ways
             raise self._damaged(path, f"is damaged ({why(err)})") from None
-        if digest != config_digest(self.record):
+        if digest != self._begun_as():  # config.json's: check_out_dir matched it to ours
             raise self._damaged(path, "belongs to a run of another configuration")
         if not 1 <= done <= self.n_generations:
             raise self._damaged(path, f"is at generation {done}, outside 1..{self.n_generations}")
@@ -239,14 +251,15 @@ class Run:
         Raises:
             RunDirError: as ``check``, or another process holds the directory.
         """
-        check_out_dir(self.out, self.record, resume)
+        check_out_dir(self.out, self.record, resume, speed_only=self.speed_only)
         self._check_planted()
         try:
             self.out.mkdir(parents=True, exist_ok=True)
         except OSError as err:
             raise RunDirError(f"--out {self.out}: {err.strerror or why(err)}") from None
         with RunLock(self.out):
-            check_out_dir(self.out, self.record, resume, locked=True)  # as it is now, locked
+            check_out_dir(self.out, self.record, resume, locked=True,  # as it is now, locked
+                          speed_only=self.speed_only)
             rows, done = self._generations(resume, stop_after, quiet)
             if done < self.n_generations:
                 return rows

@@ -5,6 +5,7 @@ import errno
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -143,3 +144,46 @@ def test_a_generation_whose_metrics_ask_for_it_keeps_its_episode_and_no_column(
     kept = sorted(p.name for p in (out / rundir.EPISODES).glob("gen*.json"))
     assert kept == [f"gen{g:03d}.json" for g in (1, 2, 3, 4)]
     assert rundir.RECORD_EPISODE not in read_csv(out / rundir.METRICS)[0]
+
+
+def test_a_run_resumes_under_other_speed_only_settings_and_no_others(tmp_path):
+    """Settings that change only how fast a run goes (``Run.speed_only``: threads, say) may
+    differ on ``--resume``, or be missing from a run begun before they existed; any other
+    setting refuses the directory. The run's ``config.json`` stays the one it began with,
+    and the result is the uninterrupted run's."""
+    from experiments.legged_leg_failure import LeggedExperimentConfig, build_run
+    from qdsega.io import read_csv, read_json
+
+    cfg = LeggedExperimentConfig(trials=20, generations_before=2, generations_after=1)
+
+    def run(out, physics, *, speed_only=("physics.nthread",)):
+        r = build_run(cfg, out)
+        r.record = {**r.record, "physics": physics}
+        r.speed_only = speed_only
+        return r
+
+    def work_free(rows):
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in rows]
+
+    run(tmp_path / "whole", {"lift_deg": 10, "nthread": 2}).run(quiet=True)
+    whole = read_csv(tmp_path / "whole" / rundir.METRICS)
+    for begun in ({"lift_deg": 10, "nthread": 2}, {"lift_deg": 10}):  # the latter: older
+        out = tmp_path / f"run{len(begun)}"
+        run(out, begun).run(stop_after=1, quiet=True)
+        for other in ({"lift_deg": 11, "nthread": 2}, {"lift_deg": 10, "nthread": 1, "x": 0}):
+            with pytest.raises(rundir.RunDirError, match="another configuration"):
+                run(out, other).run(resume=True, quiet=True)
+        with pytest.raises(rundir.RunDirError, match="another configuration"):
+            run(out, {"lift_deg": 10, "nthread": 1}, speed_only=()).run(resume=True,
+                                                                      quiet=True)
+        run(out, {"lift_deg": 10, "nthread": 1}).run(resume=True, quiet=True)
+        assert read_json(out / rundir.CONFIG)["physics"] == begun
+        assert work_free(read_csv(out / rundir.METRICS)) == work_free(whole)
+
+
+def test_the_legged_experiment_names_its_speed_only_settings():
+    from experiments.legged_leg_failure import LeggedExperimentConfig, build_run
+    from qdsega.tasks.legged.config import SPEED_ONLY_PHYSICS
+
+    run = build_run(LeggedExperimentConfig(trials=20), Path("unused"))
+    assert run.speed_only == tuple(f"physics.{k}" for k in SPEED_ONLY_PHYSICS)
