@@ -129,7 +129,7 @@ class Run:
             "generation": np.array(generation),
             "population": population,
             "rng_state": np.array(json.dumps(rng.bit_generator.state)),
-            "config_digest": np.array(self._begun_as()),
+            "config_digest": np.array(self._begun),
         }
         if memory is not None:
             arrays.update(mem_states=memory.states, mem_actions=memory.actions, mem_q=memory.q,
@@ -288,6 +288,7 @@ class Run:
                                             self.task_for(1).is_lethal, rng)
             if self.planted is not None:
                 population[: len(self.planted)] = self.planted
+        self._begun = self._begun_as()  # once: every checkpoint carries it
         (self.out / EPISODES).mkdir(exist_ok=True)
         progress = _Progress(self.label, self.n_generations, done, quiet)
         for g in range(done + 1, self.n_generations + 1):
