@@ -5,7 +5,7 @@ lower agent has arrived, so a transition's outcome depends on (from-state, to-st
 For the legged robot that also needs a floor that is the same in every direction: every
 step is simulated heading +x, a walk meets it at any heading, and MuJoCo's default
 pyramidal friction cone is not (the model uses the elliptic one; tested). A transition is
-keyed by the bytes of both states' genes (``transition_key``) and stored as one row of
+keyed by both states' symbols, a byte each (``transition_key``) and stored as one row of
 fixed-size *fields* (e.g. the lower agents' reason) and, optionally, a variable number of
 *samples* (e.g. the joint angles along the motion) appended to one pool; a row with samples
 also gets the fields ``start`` and ``length`` into the pool. Arrays grow by doubling and
@@ -27,9 +27,36 @@ ColumnSpec = tuple[Any, tuple[int, ...]]
 
 
 def transition_key(before: np.ndarray, after: np.ndarray | None = None) -> bytes:
-    """The cache key of the transition ``before -> after`` (or of the state ``before``)."""
-    key = np.ascontiguousarray(before, np.int64).tobytes()
-    return key if after is None else key + np.ascontiguousarray(after, np.int64).tobytes()
+    """The cache key of the transition ``before -> after`` (or of the state ``before``): the
+    two states' keys (``state_key``) one after the other."""
+    key = state_key(before)
+    return key if after is None else key + state_key(after)
+
+
+#: the first byte of a state key whose values do not all lie in 0-127: no byte of a small
+#: key is 0x80 or more, so a key of two states splits one way only
+_WIDE = b"\xff"
+
+
+def state_key(state: np.ndarray) -> bytes:
+    """The bytes that name a state of integer symbols, whatever its dtype: one byte a value
+    where every value lies in 0-127 (the robots' symbols: leg states 1-4, gene indices),
+    else ``0xff`` and eight bytes a value. A dict of 24-byte keys holds a cached step in
+    about 150 bytes, of 192-byte ones (eight bytes a value) in about 520: 310 MB less for
+    the 830 k steps of a legged physics run's intact phase (``centred``)."""
+    values = np.ascontiguousarray(state, np.int64)
+    symbols = values.ravel().tolist()
+    if symbols and min(symbols) >= 0 and max(symbols) <= 127:
+        return bytes(symbols)
+    return _WIDE + values.tobytes()
+
+
+def state_keys(states: np.ndarray) -> list[bytes]:
+    """``state_key`` of each row of ``states`` ``(n, ...)``, at numpy's speed."""
+    values = np.ascontiguousarray(states, np.int64)
+    if values.size and values.min() >= 0 and values.max() <= 127:
+        return [row.tobytes() for row in values.astype(np.uint8)]
+    return [state_key(row) for row in values]
 
 
 def _grown(array: np.ndarray, needed: int) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from qdsega.sim.cache import TransitionCache, transition_key
+from qdsega.sim.cache import TransitionCache, state_key, state_keys, transition_key
 
 
 def test_keys_name_both_states_in_order():
@@ -10,6 +10,19 @@ def test_keys_name_both_states_in_order():
     assert transition_key(a, b) != transition_key(b, a)
     assert transition_key(a, b) == transition_key(a) + transition_key(b)
     assert transition_key(a.astype(np.int32)) == transition_key(a)  # dtype does not matter
+
+
+def test_keys_are_a_byte_a_symbol_and_never_collide_with_wide_ones():
+    assert state_key(np.array([1, 4, 127])) == b"\x01\x04\x7f"
+    states = [np.array(v) for v in ([0, 1], [1, 0], [127, 0], [128, 0], [-1, 0], [0, 300],
+                                   [255, 255], [1, 2, 3], [], [1], [1, 0, 0, 0, 0, 0, 0, 0])]
+    keys = [state_key(v) for v in states]
+    assert len(set(keys)) == len(keys)
+    pairs = {transition_key(a, b) for a in states for b in states if len(a) == len(b)}
+    assert len(pairs) == sum(len(a) == len(b) for a in states for b in states)
+    grid = np.random.default_rng(0).integers(-3, 200, (500, 6))
+    assert state_keys(grid) == [state_key(row) for row in grid]
+    assert state_keys(grid % 5) == [state_key(row) for row in grid % 5]
 
 
 def test_fields_and_samples_survive_growth():

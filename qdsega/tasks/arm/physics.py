@@ -40,7 +40,7 @@ from qdsega.layered import (
     REACHED,
     LowerAgentReason,
 )
-from qdsega.sim.cache import TransitionCache, transition_key
+from qdsega.sim.cache import TransitionCache, state_keys, transition_key
 from qdsega.sim.models import compile_mjcf, load_mjcf, mjcf_digest
 from qdsega.sim.rollout import BatchRollout, Progress, saturated
 from qdsega.subset import ClosedSubset
@@ -301,7 +301,7 @@ class ArmPhysics:
         cached yet are simulated now, as one batch (every trial starts there). With
         ``keep_only_subset`` the cache first drops every move that is not between two of
         the subset's states: data made before are void then (``provide`` refuses them)."""
-        keys = [transition_key(g) for g in subset.states]
+        keys = state_keys(subset.states)
         pairs = [[keys[s] + keys[subset.next_state[a]] for a in range(subset.n_actions)]
                  for s in range(subset.n_states)]
         if self.config.keep_only_subset:

@@ -33,7 +33,7 @@ from qdsega.layered import (
     Outcome,
 )
 from qdsega.rundir import RECORD_EPISODE
-from qdsega.sim.cache import TransitionCache, transition_key
+from qdsega.sim.cache import TransitionCache, state_keys, transition_key
 from qdsega.sim.models import compile_mjcf, mjcf_digest
 from qdsega.sim.rollout import STATE_SPEC
 from qdsega.subset import ClosedSubset
@@ -214,7 +214,7 @@ class LeggedPhysics:
         """The kernel's data for ``subset``; the steps from the initial stance that are not
         cached yet are simulated now, as one batch (every trial starts there)."""
         legs = subset.states + 1
-        keys = [transition_key(st) for st in legs]
+        keys = state_keys(legs)
         pair_index = np.full((subset.n_states, subset.n_actions), -1, dtype=np.int64)
         for s in range(subset.n_states):
             for a in range(subset.n_actions):
