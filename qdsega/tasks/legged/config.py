@@ -175,6 +175,10 @@ class LeggedPhysicsConfig:
     reference_climb_continuous: int = choice(
         16, "the farthest this many gaits the climb met on cached steps are run "
         "continuously; the reference is the farthest there")
+    batch_limit: int = choice(
+        256, "steps simulated in one batch at most: a step holds its rows (~0.2 MB) until "
+        "its batch ends, and the reference climb asks for thousands at once (the intact "
+        "body's references peaked at 529 MB, 197 MB of it the process)")
     check_every_steps: int = choice(
         25, "physics steps (100 ms) between checks of whether a step's verdict is known: "
         "half the learning's new steps fall, most within 80 ms; a check costs ~0.3 ms. "
@@ -196,14 +200,16 @@ class LeggedPhysicsConfig:
         if min(self.lift_time_s, self.swing_time_s, self.lower_time_s) <= 0:
             raise ValueError("phase times must be > 0")
         if min(self.tolerance_deg, self.settle_timeout_s, self.rest_settle_s,
-               self.first_settle_s) <= 0 or self.nthread < 1 or self.check_every_steps < 1:
-            raise ValueError("tolerances, settling times, the timeout, nthread and "
-                             "check_every_steps must be > 0")
+               self.first_settle_s) <= 0 or self.nthread < 1 or self.check_every_steps < 1 \
+                or self.batch_limit < 1:
+            raise ValueError("tolerances, settling times, the timeout, nthread, "
+                             "check_every_steps and batch_limit must be > 0")
 
 
 #: the physics section's fields that change how fast a result comes, never the result (each
 #: tested: a step's batch and threads, the check interval, the steps simulated ahead)
-SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "simulate_ahead", "ahead_tumble_margin_m")
+SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "simulate_ahead", "ahead_tumble_margin_m",
+                      "batch_limit")
 
 
 @dataclass(frozen=True)

@@ -302,8 +302,9 @@ class LeggedPhysics:
         assumes every step starts from its stance at rest, which a gait near the support
         rule's edge can depend on); the trial loop's, in ``common``
         (``LeggedTask.episode_metrics``), stay as ``cached_*``. Then
-        the lower agents' failures and this process's simulation work (a resumed run
-        counts from its resume)."""
+        the lower agents' failures and this process's simulation work and peak memory (a
+        resumed run counts from its resume)."""
+        from qdsega.runner import peak_rss_mb
         from qdsega.tasks.legged.reference import continuous_run
         from qdsega.tasks.legged.task import wrapped_deg
 
@@ -328,6 +329,7 @@ class LeggedPhysics:
                                                  "heading_deg", "greedy_tumbled")},
             "cached_steps": self.cache.n, "mj_steps": self.simulator.batch.mj_steps,
             "physics_warnings": self.simulator.batch.failures,
+            "peak_rss_mb": peak_rss_mb(),
             "lower_agent_failure_rate": stats.rate(Outcome.LOWER_AGENT_PENALTY),
             "diverged_steps": int(stats.reason_counts[int(LowerAgentReason.DIVERGED)]),
             "reference_kind": self.reference()["kind"],

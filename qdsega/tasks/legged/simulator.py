@@ -284,7 +284,14 @@ class TransitionSimulator:
         return self.batch.state(data)
 
     def rest_states(self, leg_states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Each stance ``(n, 12)`` settled for ``rest_settle_s``: states, and whether it fell."""
+        """Each stance ``(n, 12)`` settled for ``rest_settle_s``: states, and whether it fell
+        (at most ``batch_limit`` at a time: a stance's result does not depend on its batch)."""
+        limit = self.config.batch_limit
+        if len(leg_states) > limit:
+            parts = [self.rest_states(leg_states[k:k + limit])
+                     for k in range(0, len(leg_states), limit)]
+            return (np.concatenate([states for states, _ in parts]),
+                    np.concatenate([fell for _, fell in parts]))
         n_steps = int(round(self.config.rest_settle_s / self.dt))
         initial = np.stack([self.stance(st) for st in leg_states])
         control = np.zeros((len(leg_states), n_steps, self.model.nu))
@@ -312,9 +319,19 @@ class TransitionSimulator:
         agents' answer REACHED unless the physics failed first. Whether a step tumbles is
         the same either way; without it the fallen robot is simulated on to the step's end
         (videos).
+
+        At most ``batch_limit`` steps are simulated at a time, so that the rows a batch
+        holds stay bounded (a step's result does not depend on its batch, tested).
         """
         cfg = self.config
         n = len(initial)
+        if n > cfg.batch_limit:
+            return [t for k in range(0, n, cfg.batch_limit)
+                    for t in self.simulate(initial[k:k + cfg.batch_limit],
+                                           before[k:k + cfg.batch_limit],
+                                           after[k:k + cfg.batch_limit],
+                                           keep_states=keep_states,
+                                           stop_at_tumble=stop_at_tumble, rule=rule)]
         plans = [self.plan(b, a) for b, a in zip(before, after, strict=True)]
         ramp_end = np.array([plan.end for plan in plans])
         first = np.ceil((ramp_end + min(cfg.first_settle_s, cfg.settle_timeout_s)) / self.dt)

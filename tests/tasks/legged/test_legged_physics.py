@@ -448,6 +448,30 @@ def test_step_result_does_not_depend_on_its_batch(intact: LeggedPhysics) -> None
         assert alone.reason == together[i].reason and alone.tumbled == together[i].tumbled
 
 
+def test_batches_cut_at_the_limit_give_the_same_steps_and_stances(intact: LeggedPhysics
+                                                                    ) -> None:
+    # the rows a batch holds are bounded by simulating at most batch_limit at a time
+    whole, cut = (TransitionSimulator(intact.model, CONFIG, LeggedPhysicsConfig(batch_limit=n),
+                                      np.zeros(N_LEGS, dtype=bool)) for n in (256, 2))
+    rng = np.random.default_rng(6)
+    before = rng.integers(1, 5, (5, N_LEGS))
+    after = rng.integers(1, 5, (5, N_LEGS))
+    stances_whole, fell_whole = whole.rest_states(before)
+    stances_cut, fell_cut = cut.rest_states(before)
+    np.testing.assert_array_equal(stances_cut, stances_whole)
+    np.testing.assert_array_equal(fell_cut, fell_whole)
+    for options in ({}, {"keep_states": True, "stop_at_tumble": False, "rule": "continuous"}):
+        a = whole.simulate(stances_whole, before, after, **options)
+        b = cut.simulate(stances_whole, before, after, **options)
+        assert len(b) == 5
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x.end_state, y.end_state)
+            assert (x.reason, x.tumbled, x.duration) == (y.reason, y.tumbled, y.duration)
+            if options:
+                np.testing.assert_array_equal(x.states, y.states)
+    assert whole.batch.mj_steps == cut.batch.mj_steps
+
+
 def test_step_kernel_composes_body_frame_steps_and_pays_reward_17() -> None:
     from qdsega.layered import Outcome
     from qdsega.tasks.legged.physics import LeggedPhysicsData, LeggedSteps
@@ -557,7 +581,8 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken
     def results(path):  # what the cache holds, the physics done and the time differ
         with open(path / "metrics.csv") as f:
             return [{k: v for k, v in row.items()
-                     if k not in ("cached_steps", "mj_steps", "physics_warnings", "wall_s")}
+                     if k not in ("cached_steps", "mj_steps", "physics_warnings", "peak_rss_mb",
+                                  "wall_s")}
                     for row in csv.DictReader(f)]
 
     assert results(tmp_path / "part") == results(full)
