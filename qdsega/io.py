@@ -11,6 +11,7 @@ import io
 import json
 import math
 import os
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -54,14 +55,37 @@ def _csv_cell(value: Any) -> str:
 
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     """Rows of dicts with one key set (the first row's order) as a CSV with a header."""
-    buffer = io.StringIO()
-    if rows:
-        writer = csv.writer(buffer, lineterminator="\n")
-        columns = list(rows[0])
-        writer.writerow(columns)
+    CsvRows(path, rows).write()
+
+
+class CsvRows:
+    """A CSV file of rows with one key set (the first row's order), rewritten atomically at
+    each ``append``; each row is formatted once (``write_csv`` of every row at every
+    generation cost O(n^2): 2.2 s of a 200-generation legged minimal run)."""
+
+    def __init__(self, path: Path, rows: Iterable[dict[str, Any]] = ()) -> None:
+        self.path = Path(path)
+        self.columns: list[str] | None = None
+        self._lines: list[str] = []
         for row in rows:
-            writer.writerow([_csv_cell(row[c]) for c in columns])
-    _atomic_write_bytes(path, buffer.getvalue().encode())
+            self._add(row)
+
+    def _add(self, row: dict[str, Any]) -> None:
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        if self.columns is None:
+            self.columns = list(row)
+            writer.writerow(self.columns)
+        writer.writerow([_csv_cell(row[c]) for c in self.columns])
+        self._lines.append(buffer.getvalue())
+
+    def append(self, row: dict[str, Any]) -> None:
+        """Add one row and rewrite the file."""
+        self._add(row)
+        self.write()
+
+    def write(self) -> None:
+        _atomic_write_bytes(self.path, "".join(self._lines).encode())
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:

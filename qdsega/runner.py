@@ -39,7 +39,7 @@ from tqdm import tqdm
 from qdsega.adopt import kept_state
 from qdsega.config import GAConfig, QDSEGAConfig
 from qdsega.ga import initial_population, reproduce
-from qdsega.io import read_csv, read_json, read_npz, write_csv, write_json, write_npz
+from qdsega.io import CsvRows, read_csv, read_json, read_npz, write_json, write_npz
 from qdsega.policy import policy_path, save_policy
 from qdsega.rundir import (
     CHECKPOINT,
@@ -291,10 +291,11 @@ class Run:
         self._begun = self._begun_as()  # once: every checkpoint carries it
         (self.out / EPISODES).mkdir(exist_ok=True)
         progress = _Progress(self.label, self.n_generations, done, quiet)
+        metrics = CsvRows(self.out / METRICS, rows)
         for g in range(done + 1, self.n_generations + 1):
             row, population, memory = self._generation(g, population, memory, rng)
             rows.append(row)
-            write_csv(self.out / METRICS, rows)
+            metrics.append(row)
             self._save_checkpoint(g, population, rng, memory)
             progress.update(row)
             if stop_after is not None and g >= stop_after and g < self.n_generations:

@@ -1,0 +1,21 @@
+"""Plain, atomic files: the CSV that grows a row a generation."""
+
+import numpy as np
+
+from qdsega.io import CsvRows, read_csv, write_csv
+
+
+def test_rows_appended_one_at_a_time_write_the_file_of_all_rows(tmp_path):
+    rows = [{"generation": g, "gain": g / 3, "phase": "before", "flag": np.int64(g % 2),
+             "x": float("nan") if g == 2 else np.float32(g)} for g in range(1, 6)]
+    write_csv(tmp_path / "whole.csv", rows)
+    grown = CsvRows(tmp_path / "grown.csv", rows[:2])  # as a resumed run: rows read back
+    for row in rows[2:]:
+        grown.append(row)
+        assert len(read_csv(tmp_path / "grown.csv")) == row["generation"]
+    assert (tmp_path / "grown.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
+    # rows read back as text format as they were written
+    again = CsvRows(tmp_path / "again.csv", read_csv(tmp_path / "whole.csv"))
+    again.write()
+    assert (tmp_path / "again.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
+    assert not list(tmp_path.glob("*.tmp"))
