@@ -586,6 +586,22 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken
                     for row in csv.DictReader(f)]
 
     assert results(tmp_path / "part") == results(full)
+    # why a gait turns: the learned gait beside what its action set allows, on this run
+    from experiments import legged_turning
+
+    row = legged_turning.run_row(full, 3)
+    assert (row["broken_legs"], row["generation"], row["seed"]) == ("1,3", 3, 3)
+    optimum = float(by_gen[3]["optimal_distance_per_step"])
+    assert row["reference_m"] == round(optimum, 5)
+    assert row["learned_ratio"] == round(float(by_gen[3]["distance_per_step"]) / optimum, 3)
+    for name in ("optimal17", "ceiling", "straight"):
+        assert all(isinstance(row[f"{name}_{k}"], float) for k in
+                   ("ratio", "heading_deg", "cached_ratio"))
+    assert math.isfinite(row["ceiling_cached_ratio"])  # the broken body has a gait here
+    with pytest.raises(ValueError, match="generation 1 was not recorded"):
+        legged_turning.run_row(full, 1)
+    with pytest.raises(ValueError, match="not a run directory"):
+        legged_turning.run_row(tmp_path, 3)
 
 
 def test_video_needs_physics(tmp_path, capsys) -> None:

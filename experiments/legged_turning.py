@@ -1,0 +1,151 @@
+"""Why a learned gait turns (issue 12): the learned gait beside what its action set allows.
+
+    python -m experiments.legged_turning --runs runs/phys/seed2 runs/phys/seed3
+    python -m experiments.legged_turning --runs DIR ... --generation 100 --out turning.csv
+
+For one recorded generation of each physics run (``episodes/genNNN.policy.npz``; 200 by
+default), every (state, action) step of its closed subset is simulated in MuJoCo, and three
+trials from the initial stance are found on those cached steps and then run once more as
+one continuous simulation (``qdsega.tasks.legged.physics_ceiling``): the optimal policy of
+reward (17) were the heading known exactly (``optimal17``), the trial that walks farthest
+at any heading (``ceiling``), and the farthest whose heading ends within 10 deg
+(``straight``). Each is given as its continuous distance a step over the body's reference
+(the run's own) and its heading after the trial, beside the learned greedy gait's (the
+run's ``metrics.csv``). Reading: if ``straight`` walks as far as the learned gait, the
+actions allow straight walking at no cost; if ``optimal17`` turns too, the reward does not
+ask for it; if it does not, the learner misses it. Prints a Markdown table; ``--out FILE``
+also writes it as CSV.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from qdsega.cli import OneLineParser, fail
+from qdsega.io import read_csv, read_json, write_csv
+from qdsega.policy import load_policy
+from qdsega.rundir import EPISODES
+from qdsega.tasks.legged import physics_ceiling
+from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
+from qdsega.tasks.legged.physics import LeggedPhysics
+from qdsega.tasks.legged.reference import continuous_run
+from qdsega.tasks.legged.task import wrapped_deg
+
+PROG = "python -m experiments.legged_turning"
+STRAIGHT_DEG = 10.0  # issue 12: |heading| <= 10 deg after the trial
+
+
+def parser() -> argparse.ArgumentParser:
+    p = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p.add_argument("--runs", type=Path, nargs="+", required=True, metavar="DIR",
+                   help="run directories of experiments.legged_leg_failure --backend physics")
+    p.add_argument("--generation", type=int, default=200,
+                   help="a recorded generation (episodes/genNNN.policy.npz; default 200)")
+    p.add_argument("--lateral-weight", type=float, default=None, metavar="W",
+                   help="the optimum of (17) with this weight of its lateral term instead of "
+                        "the run's (a variant of the reward; the learned gait stays the run's)")
+    p.add_argument("--out", type=Path, default=None, metavar="FILE", help="also write a CSV")
+    p.add_argument("--quiet", action="store_true", help="print nothing but the table")
+    return p
+
+
+def _configs(config: dict[str, Any]) -> tuple[LeggedConfig, LeggedPhysicsConfig]:
+    legged = {k: tuple(v) if isinstance(v, list) else v for k, v in config["legged"].items()}
+    known = {f.name for f in dataclasses.fields(LeggedPhysicsConfig)}
+    return (LeggedConfig(**legged),
+            LeggedPhysicsConfig(**{k: v for k, v in config["physics"].items() if k in known}))
+
+
+def run_row(run: Path, generation: int, *, lateral_weight: float | None = None
+            ) -> dict[str, Any]:
+    """The table's row of one run (module docstring); ``lateral_weight`` replaces the run's
+    in the optimum of (17). Raises ValueError on a run that is not a legged physics run or
+    has no policy of that generation."""
+    try:
+        config = read_json(run / "config.json")
+        metrics = {int(r["generation"]): r for r in read_csv(run / "metrics.csv")}
+    except (OSError, ValueError) as err:
+        raise ValueError(f"{run}: not a run directory ({err})") from None
+    exp = config.get("experiment_config", {})
+    if config.get("experiment") != "legged_leg_failure" or exp.get("backend") != "physics":
+        raise ValueError(f"{run}: not a legged_leg_failure run on physics")
+    policy = run / EPISODES / f"gen{generation:03d}.policy.npz"
+    if not policy.exists() or generation not in metrics:
+        raise ValueError(f"{run}: generation {generation} was not recorded")
+    legged, physics_config = _configs(config)
+    broken = tuple(exp["broken_legs"]) if generation > exp["generations_before"] else ()
+    n = int(config["qdsega"]["max_steps_per_trial"])
+    physics = LeggedPhysics(legged, broken, physics_config, evaluation_steps=n)
+    subset, _ = load_policy(policy)
+    row = metrics[generation]
+    reference = float(row["optimal_distance_per_step"])
+    steps = physics_ceiling.step_table(physics, subset)
+    weight = legged.lateral_weight if lateral_weight is None else lateral_weight
+
+    def measured(trial: dict[str, Any] | None) -> tuple[float, float, float]:
+        """Continuous ratio and heading, and the cached ratio, of a found trial."""
+        if trial is None:
+            return float("nan"), float("nan"), float("nan")
+        path = [int(subset.next_state[a]) for a in trial["actions"]]
+        end = continuous_run(physics, subset.states[path] + 1)["poses"][-1]
+        return (float(end[0]) / n / reference, wrapped_deg(float(end[2])),
+                trial["x"] / n / reference)
+
+    trials = {
+        "optimal17": physics_ceiling.optimal_policy_trial(
+            steps, subset, n, gamma=float(config["qdsega"]["gamma"]),
+            reward_scale=legged.reward_scale, lateral_weight=weight),
+        "ceiling": physics_ceiling.best_trial(steps, subset, n),
+        "straight": physics_ceiling.best_trial(steps, subset, n, final_heading_deg=STRAIGHT_DEG),
+    }
+    out: dict[str, Any] = {
+        "run": str(run), "preset": config["preset"]["name"], "seed": config["seed"],
+        "generation": generation, "broken_legs": ",".join(map(str, broken)) or "none",
+        "n_states": subset.n_states, "n_actions": subset.n_actions,
+        "reference_m": round(reference, 5),
+        "learned_ratio": round(float(row["distance_per_step"]) / reference, 3),
+        "learned_heading_deg": round(float(row["heading_deg"]), 1),
+        "optimal17_lateral_weight": weight,
+    }
+    for name, trial in trials.items():
+        ratio, heading, cached = measured(trial)
+        out[f"{name}_ratio"] = round(ratio, 3)
+        out[f"{name}_heading_deg"] = round(heading, 1)
+        out[f"{name}_cached_ratio"] = round(cached, 3)
+    return out
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    columns = list(rows[0])
+    lines = ["| " + " | ".join(columns) + " |", "| " + " | ".join("---" for _ in columns) + " |"]
+    lines += ["| " + " | ".join(str(r[c]) for c in columns) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    if args.out is not None and not args.out.parent.is_dir():
+        fail(f"--out {args.out}: no such directory {args.out.parent}", PROG)
+    rows = []
+    for i, run in enumerate(args.runs, start=1):
+        start = time.perf_counter()
+        try:
+            rows.append(run_row(run, args.generation, lateral_weight=args.lateral_weight))
+        except ValueError as err:
+            fail(str(err), PROG)
+        if not args.quiet:
+            print(f"[{i}/{len(args.runs)}] {run}: {time.perf_counter() - start:.0f} s",
+                  file=sys.stderr, flush=True)
+    print(markdown(rows))
+    if args.out is not None:
+        write_csv(args.out, rows)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,84 @@
+"""What an action set allows on cached physics steps: the optimum of (17) over exact headings
+and the farthest trials, on step tables small enough to check by enumeration."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from qdsega.subset import ClosedSubset
+from qdsega.tasks.legged import physics_ceiling as pc
+
+H = math.radians(pc.HEADING_STEP_DEG)  # turns on the lattice: the programmes are exact
+
+
+def one_state(dx, turn, penalty=None, dy=None) -> tuple[pc.PhysicsSteps, ClosedSubset]:
+    """A single leg state whose actions all lead back to it."""
+    n = len(dx)
+    steps = pc.PhysicsSteps(np.array([dx], float), np.array([dy or [0.0] * n], float),
+                            np.array([turn], float),
+                            np.array([penalty or [np.nan] * n], float))
+    subset = ClosedSubset(np.zeros((n, 12), np.int64), np.arange(n), np.ones(n, np.int64),
+                          np.zeros((1, 12), np.int64), np.zeros(n, np.int64))
+    return steps, subset
+
+
+def exact_x(steps: pc.PhysicsSteps, actions) -> tuple[float, float, bool]:
+    """x, heading after a sequence from state 0 of a one-state table, and whether it ended."""
+    x, theta = 0.0, 0.0
+    for a in actions:
+        x += math.cos(theta) * steps.dx[0, a] - math.sin(theta) * steps.dy[0, a]
+        if not np.isnan(steps.penalty[0, a]):
+            return x, theta, True
+        theta += steps.turn[0, a]
+    return x, theta, False
+
+
+def test_the_ceiling_is_the_best_of_every_sequence_and_the_straight_one_of_the_straight():
+    rng = np.random.default_rng(3)
+    dx = rng.uniform(0.03, 0.06, 3)
+    turn = H * rng.integers(-40, 41, 3)
+    steps, subset = one_state(list(dx), list(turn), dy=list(rng.uniform(-0.01, 0.01, 3)))
+    n = 6
+    every = [(exact_x(steps, seq), seq) for seq in itertools.product(range(3), repeat=n)]
+    best = pc.best_trial(steps, subset, n)
+    assert best["x"] == pytest.approx(max(x for (x, _, _), _ in every), abs=1e-12)
+    limit = math.radians(3.0)
+    straight = pc.best_trial(steps, subset, n, final_heading_deg=3.0)
+    assert abs(math.radians(straight["heading_deg"])) <= limit + 1e-9
+    assert straight["x"] == pytest.approx(
+        max(x for (x, th, _), _ in every if abs(th) <= limit + 1e-9), abs=1e-12)
+    assert straight["x"] <= best["x"] + 1e-12
+
+
+def test_a_trial_that_tumbles_is_no_ceiling():
+    steps, subset = one_state([0.10, 0.05], [0.0, 0.0], penalty=[-100.0, np.nan])
+    best = pc.best_trial(steps, subset, 4)
+    assert best["actions"] == [1, 1, 1, 1] and best["x"] == pytest.approx(0.20)
+    steps, subset = one_state([0.10], [0.0], penalty=[-100.0])
+    assert pc.best_trial(steps, subset, 4) is None
+
+
+def test_the_reward_asks_for_a_turn_that_a_heavier_lateral_term_forbids():
+    # a fast step that turns left and a slightly slower straight one: under (17) as written
+    # (lateral weight 1) the optimum takes the turning step; weighing the lateral term as
+    # much as progress makes the turn cost more than it gains
+    steps, subset = one_state([0.050, 0.049], [8 * H, 0.0])
+    options = {"gamma": 0.9, "reward_scale": 100.0}
+    turns = pc.optimal_policy_trial(steps, subset, 30, lateral_weight=1.0, **options)
+    assert 0 in turns["actions"] and turns["heading_deg"] > 1.0
+    straight = pc.optimal_policy_trial(steps, subset, 30, lateral_weight=100.0, **options)
+    assert straight["actions"][:5] == [1] * 5 and abs(straight["heading_deg"]) < 1.0
+    with pytest.raises(ValueError, match="gamma"):
+        pc.optimal_policy_trial(steps, subset, 30, lateral_weight=1.0, gamma=1.0,
+                                reward_scale=100.0)
+
+
+def test_the_optimal_policy_never_takes_a_step_that_ends_the_trial_when_another_walks():
+    steps, subset = one_state([0.2, 0.01], [0.0, 0.0], penalty=[-100.0, np.nan])
+    trial = pc.optimal_policy_trial(steps, subset, 10, gamma=0.9, reward_scale=100.0,
+                                    lateral_weight=1.0)
+    assert trial["actions"] == [1] * 10 and not trial["ended"]
