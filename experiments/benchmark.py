@@ -51,12 +51,17 @@ BEFORE = {
 
 
 def _physics_run(module, argv: list[str]) -> dict:
-    """Wall time, peak RSS and the last generation's work of one run in a fresh process."""
+    """Wall time, peak RSS and the last generation's work of one run in a fresh process, as
+    a machine's first run: no reference of an earlier process stored (the legged robot
+    measures its references, ``reference_store``)."""
+    from qdsega.tasks.legged.reference import REFERENCES_DIR_ENV
+
     work = Path(tempfile.mkdtemp(prefix="qdsega-bench-"))
     try:
         start = time.perf_counter()
         subprocess.run([sys.executable, "-m", module.__name__, *argv, "--out",
-                        str(work / "run")], check=True)
+                        str(work / "run")], check=True,
+                       env={**os.environ, REFERENCES_DIR_ENV: str(work / "references")})
         out = {"cold_wall_s": round(time.perf_counter() - start, 1),
                "peak_rss_mb": read_json(work / "run" / "summary.json")["peak_rss_mb"]}
         with open(work / "run" / "metrics.csv") as f:

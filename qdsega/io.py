@@ -38,9 +38,13 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value)}")
 
 
+def json_text(obj: Any, *, indent: int | None = 2) -> str:
+    """``obj`` as JSON text, numpy scalars and arrays as numbers and lists."""
+    return json.dumps(obj, indent=indent, default=_json_default, sort_keys=False) + "\n"
+
+
 def write_json(path: Path, obj: Any) -> None:
-    text = json.dumps(obj, indent=2, default=_json_default, sort_keys=False) + "\n"
-    _atomic_write_bytes(path, text.encode())
+    _atomic_write_bytes(path, json_text(obj).encode())
 
 
 def read_json(path: Path) -> Any:

@@ -30,7 +30,7 @@ def sources_digest(root: Path = PACKAGE) -> str:
 
 
 @functools.cache
-def _package_digest() -> str:
+def package_digest() -> str:
     """The package's digest as its sources were when first asked: a process's compiled
     functions are those of the sources it imported, even if the files are edited while it
     runs (a Dask worker's)."""
@@ -40,7 +40,7 @@ def _package_digest() -> str:
 def cache_dir(root: Path = PACKAGE) -> Path:
     """``$XDG_CACHE_HOME`` (or ``~/.cache``) ``/qdsega/numba/<sources digest>``."""
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "qdsega" / "numba" / (_package_digest() if root == PACKAGE
+    return base / "qdsega" / "numba" / (package_digest() if root == PACKAGE
                                         else sources_digest(root))
 
 
@@ -65,4 +65,4 @@ def loops_dir() -> Path:
     ``NUMBA_CACHE_DIR`` (``isolate``'s, or the user's), in a folder of this version of the
     sources, as a copy's compiled code holds the kernels it imports."""
     base = os.environ.get("NUMBA_CACHE_DIR")
-    return (Path(base) if base else cache_dir()) / "trial_loops" / _package_digest()
+    return (Path(base) if base else cache_dir()) / "trial_loops" / package_digest()

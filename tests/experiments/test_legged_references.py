@@ -31,8 +31,10 @@ def test_the_table_holds_each_bodys_reference_and_the_returns_optimum(tmp_path, 
     import dataclasses
 
     import qdsega.tasks.legged.physics as physics_module
+    from qdsega.tasks.legged.reference import REFERENCES_DIR_ENV
 
     monkeypatch.setattr(physics_module, "_REFERENCES", {})
+    monkeypatch.setenv(REFERENCES_DIR_ENV, str(tmp_path / "nothing stored"))  # nor on disk
     physics = dataclasses.replace(
         PRESETS["paper"].physics, reference_search_physics=8, reference_search_continuous=2,
         reference_climb_iterations=1, reference_climb_continuous=2)

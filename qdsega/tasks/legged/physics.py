@@ -37,7 +37,7 @@ from qdsega.sim.cache import TransitionCache, state_keys, transition_key
 from qdsega.sim.models import compile_mjcf, mjcf_digest
 from qdsega.sim.rollout import STATE_SPEC
 from qdsega.subset import ClosedSubset
-from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
+from qdsega.tasks.legged.config import SPEED_ONLY_PHYSICS, LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.search import gait_margins
 from qdsega.tasks.legged.simulator import TransitionSimulator, body_delta, scene, torso_pose
 from qdsega.tasks.legged.task import (
@@ -276,20 +276,36 @@ class LeggedPhysics:
 
     def reference(self) -> dict[str, Any]:
         """The physics reference gait of this body (``qdsega.tasks.legged.reference``),
-        measured once on first use, and once a process for the same model, settings and
-        body (``_REFERENCES``)."""
+        measured once on first use: once a process for the same model, settings and body
+        (``_REFERENCES``), and once a machine for the same sources too (``reference_store``:
+        a later process reads what an earlier one measured)."""
         if self._reference is None:
-            from qdsega.tasks.legged.reference import reference_gait
+            from qdsega.tasks.legged.reference import reference_gait, reference_store
 
-            key = json.dumps({"mjcf_sha256": mjcf_digest(self.mjcf),
-                              "physics": dataclasses.asdict(self.config),
-                              "legged": dataclasses.asdict(self.legged),
-                              "broken_legs": self.broken_legs,
-                              "evaluation_steps": self.evaluation_steps}, sort_keys=True)
+            key = self.reference_key()
             if key not in _REFERENCES:
-                _REFERENCES[key] = reference_gait(self)
+                store = reference_store()
+                found = store.load(key)
+                if found is None:
+                    found = reference_gait(self)
+                    store.save(key, found)
+                _REFERENCES[key] = found
             self._reference = copy.deepcopy(_REFERENCES[key])
         return self._reference
+
+    def reference_key(self) -> str:
+        """Everything the reference depends on, as text: the model, the settings that change
+        results, the body, the trial's length, and MuJoCo's version and the machine."""
+        import platform
+
+        physics = {k: v for k, v in dataclasses.asdict(self.config).items()
+                   if k not in SPEED_ONLY_PHYSICS}
+        return json.dumps({"mjcf_sha256": mjcf_digest(self.mjcf), "physics": physics,
+                           "legged": dataclasses.asdict(self.legged),
+                           "broken_legs": self.broken_legs,
+                           "evaluation_steps": self.evaluation_steps,
+                           "mujoco": mujoco.__version__, "machine": platform.machine()},
+                          sort_keys=True)
 
     def optimal_distance_per_step(self) -> float:
         return self.reference()["distance_per_step"]

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import mujoco
 import numpy as np
 
+from qdsega.io import json_text, read_json
 from qdsega.layered import LowerAgentReason
 from qdsega.sim.rollout import STATE_SPEC
 from qdsega.tasks.legged.physics import LeggedPhysics
@@ -24,6 +29,62 @@ def reached(physics: LeggedPhysics, leg_states: np.ndarray) -> np.ndarray:
 
 def initial_stance(physics: LeggedPhysics) -> np.ndarray:
     return np.full(12, physics.legged.initial_leg_state, dtype=np.int64)
+
+
+#: where the references measured on this machine are kept (``ReferenceStore``); the
+#: default is beside numba's cache, in a folder of the package's sources
+REFERENCES_DIR_ENV = "QDSEGA_REFERENCES_DIR"
+
+
+class ReferenceStore:
+    """References measured by earlier processes, one JSON file each, named by the sha256 of
+    the key (``LeggedPhysics.reference_key``), which the file repeats. A measurement is
+    deterministic (a step's result does not depend on its batch, tested), so a reference
+    read back is the one this process would measure; a file that does not read back, or
+    whose key differs, is measured again and rewritten. Written through a unique temporary
+    file: two processes measuring the same body write the same bytes."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+
+    def _path(self, key: str) -> Path:
+        return self.root / f"{hashlib.sha256(key.encode()).hexdigest()[:24]}.json"
+
+    def load(self, key: str) -> dict[str, Any] | None:
+        try:
+            stored = read_json(self._path(key))
+            if stored["key"] != key:
+                return None
+            ref = dict(stored["reference"])
+            ref["targets"] = np.array(ref["targets"], dtype=np.int64)
+            ref["poses"] = np.array(ref["poses"], dtype=np.float64)
+            return ref
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+
+    def save(self, key: str, reference: dict[str, Any]) -> None:
+        """Keep ``reference``; where the folder cannot be written, nothing is kept."""
+        text = json_text({"key": key, "reference": reference}, indent=None)
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile("w", dir=self.root, suffix=".tmp",
+                                             delete=False) as fh:
+                fh.write(text)
+            os.replace(fh.name, self._path(key))
+        except OSError:
+            return
+
+
+def reference_store() -> ReferenceStore:
+    """``$QDSEGA_REFERENCES_DIR`` where set, else ``$XDG_CACHE_HOME`` (or ``~/.cache``)
+    ``/qdsega/references/<sources digest>``: an edit of any source measures anew."""
+    from qdsega.numba_cache import package_digest
+
+    where = os.environ.get(REFERENCES_DIR_ENV)
+    if where:
+        return ReferenceStore(Path(where))
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return ReferenceStore(base / "qdsega" / "references" / package_digest())
 
 
 def farthest_walking(physics: LeggedPhysics, gaits: list[np.ndarray], n_continuous: int

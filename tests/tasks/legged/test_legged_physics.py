@@ -373,7 +373,8 @@ def test_reference_gait_walks_the_intact_body_near_the_minimal_optimum(
 
 
 def test_a_reference_is_measured_once_a_process_for_the_same_body(intact: LeggedPhysics,
-                                                                  monkeypatch) -> None:
+                                                                  monkeypatch, tmp_path
+                                                                  ) -> None:
     ref = intact.reference()
     again = LeggedPhysics(CONFIG, evaluation_steps=STEPS)
     assert again.reference()["distance_per_step"] == ref["distance_per_step"]
@@ -387,6 +388,8 @@ def test_a_reference_is_measured_once_a_process_for_the_same_body(intact: Legged
 
     measured = []
     monkeypatch.setattr(physics_module, "_REFERENCES", {})
+    # and no earlier process's (test_a_reference_an_earlier_process_measured_...)
+    monkeypatch.setenv(reference_module.REFERENCES_DIR_ENV, str(tmp_path / "none yet"))
     monkeypatch.setattr(reference_module, "reference_gait",
                         lambda physics: measured.append(physics) or {"n": len(measured)})
     slower = dataclasses.replace(LeggedPhysicsConfig(), swing_time_s=0.25)
@@ -395,6 +398,45 @@ def test_a_reference_is_measured_once_a_process_for_the_same_body(intact: Legged
     got = [LeggedPhysics(CONFIG, legs, config, evaluation_steps=n).reference()["n"]
            for legs, config, n in bodies]
     assert got == [1, 1, 2, 3, 4]
+
+
+def test_a_reference_an_earlier_process_measured_is_read_back_as_it_was_measured(
+        monkeypatch) -> None:
+    import os
+
+    import qdsega.tasks.legged.physics as physics_module
+    from qdsega.io import json_text, read_json
+    from qdsega.tasks.legged.reference import REFERENCES_DIR_ENV
+
+    small = dataclasses.replace(LeggedPhysicsConfig(), reference_search_physics=8,
+                                reference_search_continuous=2, reference_climb_iterations=1,
+                                reference_climb_continuous=2)
+    monkeypatch.setattr(physics_module, "_REFERENCES", {})
+    first = LeggedPhysics(CONFIG, (1, 3), small, evaluation_steps=STEPS)
+    measured = first.reference()
+    (stored,) = Path(os.environ[REFERENCES_DIR_ENV]).glob("*.json")
+    assert read_json(stored)["key"] == first.reference_key()
+
+    def later(config=small):  # a new process: nothing in its memory
+        monkeypatch.setattr(physics_module, "_REFERENCES", {})
+        physics = LeggedPhysics(CONFIG, (1, 3), config, evaluation_steps=STEPS)
+        return physics, physics.reference()
+
+    # read back under other speed-only settings: nothing simulated, the same reference
+    again, ref = later(dataclasses.replace(small, nthread=1, batch_limit=16))
+    assert again.simulator.batch.mj_steps == 0
+    assert json_text(ref) == json_text(measured)
+    assert ref["targets"].dtype == measured["targets"].dtype
+    np.testing.assert_array_equal(ref["poses"], measured["poses"])
+    # a damaged file is measured again, to the same reference, and rewritten
+    stored.write_text("{")
+    third, ref = later()
+    assert third.simulator.batch.mj_steps > 0 and json_text(ref) == json_text(measured)
+    assert read_json(stored)["key"] == first.reference_key()
+    # what changes a result is another key
+    slower = LeggedPhysics(CONFIG, (1, 3), dataclasses.replace(small, swing_time_s=0.25),
+                           evaluation_steps=STEPS)
+    assert slower.reference_key() != first.reference_key()
 
 
 def test_broken_reference_is_a_measured_gait_that_walks_continuously(
