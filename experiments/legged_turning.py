@@ -8,12 +8,14 @@ default), every (state, action) step of its closed subset is simulated in MuJoCo
 trials from the initial stance are found on those cached steps and then run once more as
 one continuous simulation (``qdsega.tasks.legged.physics_ceiling``): the optimal policy of
 reward (17) were the heading known exactly (``optimal17``), the trial that walks farthest
-at any heading (``ceiling``), and the farthest whose heading ends within 10 deg
-(``straight``). Each is given as its continuous distance a step over the body's reference
-(the run's own) and its heading after the trial, beside the learned greedy gait's (the
-run's ``metrics.csv``). Reading: if ``straight`` walks as far as the learned gait, the
-actions allow straight walking at no cost; if ``optimal17`` turns too, the reward does not
-ask for it; if it does not, the learner misses it. Prints a Markdown table; ``--out FILE``
+at any heading (``ceiling``), and the farthest whose heading ends within 10 deg on the
+programme's lattice (``straight``). Each is given as its continuous distance a step over
+the body's reference (the run's own) and its heading after the trial, its cached ratio and
+the steps it walks on cached steps before one ends it (the two farthest walk them all),
+beside the learned greedy gait's (the run's ``metrics.csv``). Reading: if ``straight``
+walks as far as the learned gait, the actions allow straight walking at no cost; if
+``optimal17`` turns too, the reward does not ask for it; if it does not, the learner
+misses it. Prints a Markdown table; ``--out FILE``
 also writes it as CSV.
 """
 
@@ -87,14 +89,15 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None
     steps = physics_ceiling.step_table(physics, subset)
     weight = legged.lateral_weight if lateral_weight is None else lateral_weight
 
-    def measured(trial: dict[str, Any] | None) -> tuple[float, float, float]:
-        """Continuous ratio and heading, and the cached ratio, of a found trial."""
+    def measured(trial: dict[str, Any] | None) -> tuple[float, float, float, float]:
+        """Continuous ratio and heading, the cached ratio and the steps walked on cached
+        steps, of a found trial (NaN where none exists)."""
         if trial is None:
-            return float("nan"), float("nan"), float("nan")
+            return float("nan"), float("nan"), float("nan"), float("nan")
         path = [int(subset.next_state[a]) for a in trial["actions"]]
         end = continuous_run(physics, subset.states[path] + 1)["poses"][-1]
         return (float(end[0]) / n / reference, wrapped_deg(float(end[2])),
-                trial["x"] / n / reference)
+                trial["x"] / n / reference, trial["walked"])
 
     trials = {
         "optimal17": physics_ceiling.optimal_policy_trial(
@@ -113,10 +116,11 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None
         "optimal17_lateral_weight": weight,
     }
     for name, trial in trials.items():
-        ratio, heading, cached = measured(trial)
+        ratio, heading, cached, walked = measured(trial)
         out[f"{name}_ratio"] = round(ratio, 3)
         out[f"{name}_heading_deg"] = round(heading, 1)
         out[f"{name}_cached_ratio"] = round(cached, 3)
+        out[f"{name}_cached_steps"] = walked
     return out
 
 

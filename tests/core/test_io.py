@@ -19,3 +19,7 @@ def test_rows_appended_one_at_a_time_write_the_file_of_all_rows(tmp_path):
     again.write()
     assert (tmp_path / "again.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
     assert not list(tmp_path.glob("*.tmp"))
+    # the bytes the files held before rows were formatted once (eca4c1e's write_csv)
+    assert (tmp_path / "whole.csv").read_text().splitlines()[:3] == [
+        "generation,gain,phase,flag,x", "1,0.3333333333333333,before,1,1.0",
+        "2,0.6666666666666666,before,0,nan"]

@@ -295,8 +295,11 @@ class LeggedPhysics:
 
     def reference_key(self) -> str:
         """Everything the reference depends on, as text: the model, the settings that change
-        results, the body, the trial's length, and MuJoCo's version and the machine."""
+        results, the body, the trial's length, and the versions of MuJoCo, numpy and numba
+        and the machine's architecture (the store's folder names the sources)."""
         import platform
+
+        import numba
 
         physics = {k: v for k, v in dataclasses.asdict(self.config).items()
                    if k not in SPEED_ONLY_PHYSICS}
@@ -304,7 +307,8 @@ class LeggedPhysics:
                            "legged": dataclasses.asdict(self.legged),
                            "broken_legs": self.broken_legs,
                            "evaluation_steps": self.evaluation_steps,
-                           "mujoco": mujoco.__version__, "machine": platform.machine()},
+                           "mujoco": mujoco.__version__, "numpy": np.__version__,
+                           "numba": numba.__version__, "machine": platform.machine()},
                           sort_keys=True)
 
     def optimal_distance_per_step(self) -> float:

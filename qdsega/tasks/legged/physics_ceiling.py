@@ -13,11 +13,13 @@ of every (state, action) pair and then run once more as one continuous simulatio
   heading (the structure ceiling), and the same with the final heading within a bound
   (what walking straight costs with these actions).
 
-The heading is kept on a lattice of ``heading_step_deg`` (a step's turn rounded to it, so a
-30-step trial's heading is off by at most 15 lattice steps, typically a few); each policy
-is then followed with the exact headings the cached steps compose. The light is taken at
-infinity on +x, so a step from heading theta pays ``scale dX - lateral_weight |dY|``, its
-world displacement (``task.step_reward`` with the light 100 m away differs by y dY / 100).
+The heading is kept on a lattice of ``HEADING_STEP_DEG`` (a step's turn rounded to it, so a
+30-step trial's heading is off by at most 15 lattice steps, typically a few) and clipped at
+``HEADING_LIMIT_DEG`` either way (no trial of interest turns that far); each policy is
+followed on the lattice it was made on, its x, y and heading composed exactly from the
+cached steps. The light is taken at infinity on +x, so a step from heading theta pays
+``scale dX - lateral_weight |dY|``, its world displacement (``task.step_reward`` with the
+light ``light_distance`` away differs by about ``scale y dY / light_distance``).
 A step that tumbles or that the lower agents cannot finish pays its penalty and ends the
 trial, as in the trial loop.
 """
@@ -137,23 +139,26 @@ def _lattice(h_deg: float) -> tuple[float, int]:
 def follow(steps: PhysicsSteps, next_state: np.ndarray, choose: Any, n_steps: int
            ) -> dict[str, Any]:
     """The trial from the initial stance (state 0, heading 0) that takes ``choose(t, s, k)``
-    (``t`` steps to go, ``k`` the lattice index of the exact heading) on the cached steps:
-    its actions, x, y and heading at the end, and whether a step ended it."""
+    (``t`` steps to go, ``k`` the lattice index of the heading as the programmes move it:
+    each step by its turn rounded to the lattice, so that a choice is always one they
+    made) on the cached steps: its actions, and x, y and the heading at the end composed
+    exactly, and how many steps it walked before one ended it (``n_steps`` if none)."""
     h, k_max = _lattice(HEADING_STEP_DEG)
-    s, x, y, theta, actions, ended = 0, 0.0, 0.0, 0.0, [], False
+    s, k, x, y, theta, actions = 0, k_max, 0.0, 0.0, 0.0, []
+    walked = n_steps
     for t in range(n_steps, 0, -1):
-        k = min(max(round(theta / h), -k_max), k_max) + k_max
         a = int(choose(t, s, k))
         actions.append(a)
         wx, wy = _world(steps.dx[s, a], steps.dy[s, a], theta)
         x, y = x + wx, y + wy
         if not np.isnan(steps.penalty[s, a]):
-            ended = True
+            walked = n_steps - t
             break
         theta += steps.turn[s, a]
+        k = min(max(k + int(np.rint(steps.turn[s, a] / h)), 0), 2 * k_max)
         s = int(next_state[a])
     return {"actions": actions, "x": x, "y": y, "heading_deg": math.degrees(theta),
-            "ended": ended}
+            "lattice_heading_deg": (k - k_max) * HEADING_STEP_DEG, "walked": walked}
 
 
 def optimal_policy_trial(steps: PhysicsSteps, subset: ClosedSubset, n_steps: int, *,

@@ -50,10 +50,14 @@ class ReferenceStore:
     def _path(self, key: str) -> Path:
         return self.root / f"{hashlib.sha256(key.encode()).hexdigest()[:24]}.json"
 
+    #: what a stored reference must hold to be read back
+    FIELDS = ("kind", "source", "targets", "poses", "distance_per_step", "lateral_per_step",
+              "heading_deg", "minimal_distance_per_step")
+
     def load(self, key: str) -> dict[str, Any] | None:
         try:
             stored = read_json(self._path(key))
-            if stored["key"] != key:
+            if stored["key"] != key or any(f not in stored["reference"] for f in self.FIELDS):
                 return None
             ref = dict(stored["reference"])
             ref["targets"] = np.array(ref["targets"], dtype=np.int64)
@@ -63,28 +67,32 @@ class ReferenceStore:
             return None
 
     def save(self, key: str, reference: dict[str, Any]) -> None:
-        """Keep ``reference``; where the folder cannot be written, nothing is kept."""
-        text = json_text({"key": key, "reference": reference}, indent=None)
+        """Keep ``reference``; where it cannot be written, nothing is kept (and no
+        temporary file is left)."""
+        tmp = None
         try:
+            text = json_text({"key": key, "reference": reference}, indent=None)
             self.root.mkdir(parents=True, exist_ok=True)
             with tempfile.NamedTemporaryFile("w", dir=self.root, suffix=".tmp",
                                              delete=False) as fh:
+                tmp = fh.name
                 fh.write(text)
-            os.replace(fh.name, self._path(key))
-        except OSError:
-            return
+            os.replace(tmp, self._path(key))
+        except (OSError, TypeError, ValueError):
+            if tmp is not None:
+                Path(tmp).unlink(missing_ok=True)
 
 
 def reference_store() -> ReferenceStore:
     """``$QDSEGA_REFERENCES_DIR`` where set, else ``$XDG_CACHE_HOME`` (or ``~/.cache``)
-    ``/qdsega/references/<sources digest>``: an edit of any source measures anew."""
+    ``/qdsega/references``, in a folder of the sources' digest: an edit of any source
+    measures anew."""
     from qdsega.numba_cache import package_digest
 
     where = os.environ.get(REFERENCES_DIR_ENV)
-    if where:
-        return ReferenceStore(Path(where))
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return ReferenceStore(base / "qdsega" / "references" / package_digest())
+    base = Path(where) if where else \
+        Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "qdsega" / "references"
+    return ReferenceStore(base / package_digest())
 
 
 def farthest_walking(physics: LeggedPhysics, gaits: list[np.ndarray], n_continuous: int

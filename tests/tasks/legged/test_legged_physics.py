@@ -406,6 +406,7 @@ def test_a_reference_an_earlier_process_measured_is_read_back_as_it_was_measured
 
     import qdsega.tasks.legged.physics as physics_module
     from qdsega.io import json_text, read_json
+    from qdsega.numba_cache import package_digest
     from qdsega.tasks.legged.reference import REFERENCES_DIR_ENV
 
     small = dataclasses.replace(LeggedPhysicsConfig(), reference_search_physics=8,
@@ -414,7 +415,8 @@ def test_a_reference_an_earlier_process_measured_is_read_back_as_it_was_measured
     monkeypatch.setattr(physics_module, "_REFERENCES", {})
     first = LeggedPhysics(CONFIG, (1, 3), small, evaluation_steps=STEPS)
     measured = first.reference()
-    (stored,) = Path(os.environ[REFERENCES_DIR_ENV]).glob("*.json")
+    (stored,) = Path(os.environ[REFERENCES_DIR_ENV]).rglob("*.json")
+    assert stored.parent.name == package_digest()  # an edit of the sources measures anew
     assert read_json(stored)["key"] == first.reference_key()
 
     def later(config=small):  # a new process: nothing in its memory
@@ -636,10 +638,11 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken
     optimum = float(by_gen[3]["optimal_distance_per_step"])
     assert row["reference_m"] == round(optimum, 5)
     assert row["learned_ratio"] == round(float(by_gen[3]["distance_per_step"]) / optimum, 3)
-    for name in ("optimal17", "ceiling", "straight"):
-        assert all(isinstance(row[f"{name}_{k}"], float) for k in
-                   ("ratio", "heading_deg", "cached_ratio"))
     assert math.isfinite(row["ceiling_cached_ratio"])  # the broken body has a gait here
+    assert row["ceiling_cached_steps"] == 30 and math.isfinite(row["ceiling_ratio"])
+    assert row["optimal17_cached_steps"] <= 30
+    # the farthest trials never take a step that ends them
+    assert math.isnan(row["straight_cached_ratio"]) or row["straight_cached_steps"] == 30
     with pytest.raises(ValueError, match="generation 1 was not recorded"):
         legged_turning.run_row(full, 1)
     with pytest.raises(ValueError, match="not a run directory"):

@@ -58,6 +58,7 @@ def test_a_trial_that_tumbles_is_no_ceiling():
     steps, subset = one_state([0.10, 0.05], [0.0, 0.0], penalty=[-100.0, np.nan])
     best = pc.best_trial(steps, subset, 4)
     assert best["actions"] == [1, 1, 1, 1] and best["x"] == pytest.approx(0.20)
+    assert best["walked"] == 4
     steps, subset = one_state([0.10], [0.0], penalty=[-100.0])
     assert pc.best_trial(steps, subset, 4) is None
 
@@ -81,4 +82,48 @@ def test_the_optimal_policy_never_takes_a_step_that_ends_the_trial_when_another_
     steps, subset = one_state([0.2, 0.01], [0.0, 0.0], penalty=[-100.0, np.nan])
     trial = pc.optimal_policy_trial(steps, subset, 10, gamma=0.9, reward_scale=100.0,
                                     lateral_weight=1.0)
-    assert trial["actions"] == [1] * 10 and not trial["ended"]
+    assert trial["actions"] == [1] * 10 and trial["walked"] == 10
+
+
+def test_the_farthest_trial_is_followed_where_its_programme_went_off_the_lattice():
+    # turns of 0.45 lattice steps: the exact heading drifts from the programme's cells, and
+    # following the exact one once led into a cell never filled, hence action 0, a tumble
+    steps, subset = one_state([0.0, 0.05, 0.01], [0.0, 0.45 * H, 0.0],
+                              penalty=[-100.0, np.nan, np.nan])
+    for limit in (0.5, 2.0, 90.0):
+        trial = pc.best_trial(steps, subset, 10, final_heading_deg=limit)
+        assert trial["walked"] == 10 and 0 not in trial["actions"]
+        assert abs(trial["lattice_heading_deg"]) <= limit + 1e-9
+
+
+def two_states():
+    """States 0 and 1; actions 0, 1 lead to state 0, actions 2, 3 to state 1; every step
+    differs by where it starts, turns on the lattice."""
+    rng = np.random.default_rng(8)
+    steps = pc.PhysicsSteps(rng.uniform(0.02, 0.06, (2, 4)), rng.uniform(-0.01, 0.01, (2, 4)),
+                            H * rng.integers(-30, 31, (2, 4)).astype(float),
+                            np.full((2, 4), np.nan))
+    subset = ClosedSubset(np.zeros((4, 12), np.int64), np.arange(4), np.ones(4, np.int64),
+                          np.zeros((2, 12), np.int64), np.array([0, 0, 1, 1]))
+    return steps, subset
+
+
+def exact_path(steps, next_state, actions):
+    s, x, theta = 0, 0.0, 0.0
+    for a in actions:
+        x += math.cos(theta) * steps.dx[s, a] - math.sin(theta) * steps.dy[s, a]
+        theta += steps.turn[s, a]
+        s = next_state[a]
+    return x, theta
+
+
+def test_the_ceiling_of_two_states_is_the_best_of_every_sequence():
+    steps, subset = two_states()
+    n = 5
+    every = [exact_path(steps, subset.next_state, seq)
+             for seq in itertools.product(range(4), repeat=n)]
+    best = pc.best_trial(steps, subset, n)
+    assert best["x"] == pytest.approx(max(x for x, _ in every), abs=1e-12)
+    straight = pc.best_trial(steps, subset, n, final_heading_deg=1.0)
+    assert straight["x"] == pytest.approx(
+        max(x for x, th in every if abs(th) <= math.radians(1.0) + 1e-9), abs=1e-12)
