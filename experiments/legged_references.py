@@ -100,9 +100,11 @@ def measure(body: tuple[int, ...], preset: Any, *, gamma: float | None
     physics = LeggedPhysics(preset.legged, body, preset.physics, evaluation_steps=n)
     start = time.perf_counter()
     ref = physics.reference()
+    # nothing simulated: an earlier process measured it on this machine (reference_store)
+    read_back = physics.simulator.batch.mj_steps == 0
     bound = ref["minimal_distance_per_step"]
     row: dict[str, Any] = {
-        "broken_legs": ",".join(map(str, body)) or "none",
+        "broken_legs": ",".join(map(str, body)) or "none", "read_back": int(read_back),
         "distance_per_step": ref["distance_per_step"], "minimal_bound": bound,
         "ratio_to_minimal_bound": ref["distance_per_step"] / bound, "source": ref["source"],
         "heading_deg": ref["heading_deg"], "lateral_per_step": ref["lateral_per_step"],

@@ -26,6 +26,11 @@ def test_the_table_holds_each_bodys_reference_and_the_returns_optimum(tmp_path, 
     assert table["preset"].startswith("paper+physics.")
     (body,) = table["bodies"]
     assert body["broken_legs"] == [1, 3] and len(body["period"]) == 12
+    assert row["read_back"] == "0"  # measured: nothing was stored
+    # a second table on this machine reads the reference back, and says so
+    assert exp.main(["--bodies", "1,3", *SMALL, "--out", str(tmp_path / "again")]) == 0
+    (again,) = read_csv(tmp_path / "again" / "references.csv")
+    assert again["read_back"] == "1" and again["distance_per_step"] == row["distance_per_step"]
     # the row is the measurement the runs divide by: measured again from nothing (not from
     # the process's memo), the same settings give the same number
     import dataclasses
