@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from qdsega.config import from_record
 from qdsega.io import read_csv, read_json, read_npz, write_csv
 from qdsega.layered import Outcome
 from qdsega.tasks.arm.config import PRESETS, ArmConfig, ArmPhysicsConfig
@@ -27,7 +28,7 @@ if TYPE_CHECKING:
 
 
 def arm_config(record: dict[str, Any]) -> ArmConfig:
-    return ArmConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in record.items()})
+    return from_record(ArmConfig, record)
 
 
 def saved_policies(runs: list[Path]) -> list[dict[str, Any]]:

@@ -18,6 +18,7 @@ end. Prints a Markdown table; ``--out FILE`` also writes it as CSV.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -143,12 +144,13 @@ def run_row(run: Path, references: References | None = None) -> dict[str, Any]:
     return out
 
 
-def markdown(rows: list[dict[str, Any]]) -> str:
+def _cell(v: Any) -> str:
+    return f"{v:.3f}" if isinstance(v, float) else str(v)
+
+
+def markdown(rows: list[dict[str, Any]], *, cell: Callable[[Any], str] = _cell) -> str:
+    """The rows (one key set, the first row's order) as a Markdown table."""
     keys = list(rows[0])
-
-    def cell(v: Any) -> str:
-        return f"{v:.3f}" if isinstance(v, float) else str(v)
-
     lines = ["| " + " | ".join(keys) + " |", "| " + " | ".join("---" for _ in keys) + " |"]
     lines += ["| " + " | ".join(cell(r.get(k, "")) for k in keys) + " |" for r in rows]
     return "\n".join(lines)

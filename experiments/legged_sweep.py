@@ -202,10 +202,10 @@ def summarise_run(path: Path, preset: str, seed: int, *, policy: bool = True,
 
 def _legged_config(config: dict):
     """The run's ``LeggedConfig`` from its ``config.json`` (which holds tuples as lists)."""
+    from qdsega.config import from_record
     from qdsega.tasks.legged.config import LeggedConfig
 
-    return LeggedConfig(**{k: tuple(v) if isinstance(v, list) else v
-                           for k, v in config["legged"].items()})
+    return from_record(LeggedConfig, config["legged"])
 
 
 def _return_ratio(config: dict, track: np.ndarray, optimum: float) -> float:

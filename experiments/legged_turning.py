@@ -15,20 +15,20 @@ the steps it walks on cached steps before one ends it (the two farthest walk the
 beside the learned greedy gait's (the run's ``metrics.csv``). Reading: if ``straight``
 walks as far as the learned gait, the actions allow straight walking at no cost; if
 ``optimal17`` turns too, the reward does not ask for it; if it does not, the learner
-misses it. Prints a Markdown table; ``--out FILE``
-also writes it as CSV.
+misses it. Prints a Markdown table; ``--out FILE`` also writes it as CSV.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+from experiments.legged_physics_table import markdown
 from qdsega.cli import OneLineParser, fail
+from qdsega.config import from_record
 from qdsega.io import read_csv, read_json, write_csv
 from qdsega.policy import load_policy
 from qdsega.rundir import EPISODES
@@ -56,13 +56,6 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def _configs(config: dict[str, Any]) -> tuple[LeggedConfig, LeggedPhysicsConfig]:
-    legged = {k: tuple(v) if isinstance(v, list) else v for k, v in config["legged"].items()}
-    known = {f.name for f in dataclasses.fields(LeggedPhysicsConfig)}
-    return (LeggedConfig(**legged),
-            LeggedPhysicsConfig(**{k: v for k, v in config["physics"].items() if k in known}))
-
-
 def run_row(run: Path, generation: int, *, lateral_weight: float | None = None
             ) -> dict[str, Any]:
     """The table's row of one run (module docstring); ``lateral_weight`` replaces the run's
@@ -79,7 +72,8 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None
     policy = run / EPISODES / f"gen{generation:03d}.policy.npz"
     if not policy.exists() or generation not in metrics:
         raise ValueError(f"{run}: generation {generation} was not recorded")
-    legged, physics_config = _configs(config)
+    legged = from_record(LeggedConfig, config["legged"])
+    physics_config = from_record(LeggedPhysicsConfig, config["physics"], known_only=True)
     broken = tuple(exp["broken_legs"]) if generation > exp["generations_before"] else ()
     n = int(config["qdsega"]["max_steps_per_trial"])
     physics = LeggedPhysics(legged, broken, physics_config, evaluation_steps=n)
@@ -124,13 +118,6 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None
     return out
 
 
-def markdown(rows: list[dict[str, Any]]) -> str:
-    columns = list(rows[0])
-    lines = ["| " + " | ".join(columns) + " |", "| " + " | ".join("---" for _ in columns) + " |"]
-    lines += ["| " + " | ".join(str(r[c]) for c in columns) + " |" for r in rows]
-    return "\n".join(lines)
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     if args.out is not None and not args.out.parent.is_dir():
@@ -145,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.quiet:
             print(f"[{i}/{len(args.runs)}] {run}: {time.perf_counter() - start:.0f} s",
                   file=sys.stderr, flush=True)
-    print(markdown(rows))
+    print(markdown(rows, cell=str))  # the rows are rounded already
     if args.out is not None:
         write_csv(args.out, rows)
     return 0

@@ -264,6 +264,15 @@ def to_dict(config: Any) -> dict[str, Any]:
     return dataclasses.asdict(config)
 
 
+def from_record(cls: type, section: dict[str, Any], *, known_only: bool = False) -> Any:
+    """The config ``cls`` from its section of a ``config.json`` (``to_dict``'s, with its
+    tuples as JSON lists); ``known_only`` drops fields ``cls`` does not have (a run written
+    by a later version)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in section.items()
+                  if not known_only or k in names})
+
+
 def describe(config: Any, prefix: str = "") -> list[tuple[str, Any, str, bool]]:
     """Rows (name, value, reason, given_by_paper) of every field, nested configs flattened."""
     rows: list[tuple[str, Any, str, bool]] = []

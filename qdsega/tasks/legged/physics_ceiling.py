@@ -70,12 +70,11 @@ def _world(dx, dy, theta):
 
 
 @njit(cache=True)
-def _optimal_policy(dx, dy, turn, penalty, next_state, h, k_max, gamma, scale, lateral, tol):
+def _optimal_policy(dx, dy, shift, penalty, next_state, h, k_max, gamma, scale, lateral, tol):
     n_s, n_a = dx.shape
     width = 2 * k_max + 1
     value = np.zeros((n_s, width))
     policy = np.zeros((n_s, width), dtype=np.int64)
-    shift = np.rint(turn / h).astype(np.int64)
     while True:
         change = 0.0
         new = np.empty((n_s, width))
@@ -101,7 +100,7 @@ def _optimal_policy(dx, dy, turn, penalty, next_state, h, k_max, gamma, scale, l
 
 
 @njit(cache=True)
-def _best_trial(dx, dy, turn, penalty, next_state, h, k_max, n_steps, final_limit):
+def _best_trial(dx, dy, shift, penalty, next_state, h, k_max, n_steps, final_limit):
     """Finite-horizon programme: ``policy[t, s, k]`` with ``t`` steps to go, for the largest
     x of a trial that walks every step (none tumbles or fails) with the final heading within
     ``final_limit`` [rad]; and that x from the initial stance (-inf: there is none)."""
@@ -112,7 +111,6 @@ def _best_trial(dx, dy, turn, penalty, next_state, h, k_max, n_steps, final_limi
         if abs((ki - k_max) * h) <= final_limit + 1e-12:
             value[:, ki] = 0.0
     policy = np.zeros((n_steps + 1, n_s, width), dtype=np.int64)
-    shift = np.rint(turn / h).astype(np.int64)
     for t in range(1, n_steps + 1):
         new = np.full((n_s, width), -np.inf)
         for s in range(n_s):
@@ -131,9 +129,12 @@ def _best_trial(dx, dy, turn, penalty, next_state, h, k_max, n_steps, final_limi
     return policy, value[0, k_max]
 
 
-def _lattice(h_deg: float) -> tuple[float, int]:
-    h = math.radians(h_deg)
-    return h, int(math.ceil(HEADING_LIMIT_DEG / h_deg))
+def _lattice(steps: PhysicsSteps) -> tuple[float, int, np.ndarray]:
+    """The lattice's step [rad], its cells either side of straight ahead, and each step's
+    turn in whole cells ``(n_states, n_actions)``: how the programmes and ``follow`` move."""
+    h = math.radians(HEADING_STEP_DEG)
+    return (h, int(math.ceil(HEADING_LIMIT_DEG / HEADING_STEP_DEG)),
+            np.rint(steps.turn / h).astype(np.int64))
 
 
 def follow(steps: PhysicsSteps, next_state: np.ndarray, choose: Any, n_steps: int
@@ -143,7 +144,7 @@ def follow(steps: PhysicsSteps, next_state: np.ndarray, choose: Any, n_steps: in
     each step by its turn rounded to the lattice, so that a choice is always one they
     made) on the cached steps: its actions, and x, y and the heading at the end composed
     exactly, and how many steps it walked before one ended it (``n_steps`` if none)."""
-    h, k_max = _lattice(HEADING_STEP_DEG)
+    _, k_max, shift = _lattice(steps)
     s, k, x, y, theta, actions = 0, k_max, 0.0, 0.0, 0.0, []
     walked = n_steps
     for t in range(n_steps, 0, -1):
@@ -155,7 +156,7 @@ def follow(steps: PhysicsSteps, next_state: np.ndarray, choose: Any, n_steps: in
             walked = n_steps - t
             break
         theta += steps.turn[s, a]
-        k = min(max(k + int(np.rint(steps.turn[s, a] / h)), 0), 2 * k_max)
+        k = min(max(k + int(shift[s, a]), 0), 2 * k_max)
         s = int(next_state[a])
     return {"actions": actions, "x": x, "y": y, "heading_deg": math.degrees(theta),
             "lattice_heading_deg": (k - k_max) * HEADING_STEP_DEG, "walked": walked}
@@ -167,8 +168,8 @@ def optimal_policy_trial(steps: PhysicsSteps, subset: ClosedSubset, n_steps: int
     """``follow`` of the optimal policy of the discounted return of (17) (module docstring)."""
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"gamma must be in [0, 1), got {gamma}")
-    h, k_max = _lattice(HEADING_STEP_DEG)
-    policy = _optimal_policy(steps.dx, steps.dy, steps.turn, steps.penalty, subset.next_state,
+    h, k_max, shift = _lattice(steps)
+    policy = _optimal_policy(steps.dx, steps.dy, shift, steps.penalty, subset.next_state,
                              h, k_max, gamma, reward_scale, lateral_weight, 1e-9)
     return follow(steps, subset.next_state, lambda t, s, k: policy[s, k], n_steps)
 
@@ -178,8 +179,8 @@ def best_trial(steps: PhysicsSteps, subset: ClosedSubset, n_steps: int, *,
     """``follow`` of the trial that walks farthest in x without a tumble or a failure, its
     final heading within ``final_heading_deg`` on the lattice (the default: any); None
     where no such trial exists."""
-    h, k_max = _lattice(HEADING_STEP_DEG)
-    policy, best = _best_trial(steps.dx, steps.dy, steps.turn, steps.penalty,
+    h, k_max, shift = _lattice(steps)
+    policy, best = _best_trial(steps.dx, steps.dy, shift, steps.penalty,
                                subset.next_state, h, k_max, n_steps,
                                math.radians(final_heading_deg))
     if not np.isfinite(best):
