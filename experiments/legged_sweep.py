@@ -215,7 +215,7 @@ def _return_ratio(config: dict, track: np.ndarray, optimum: float) -> float:
 
     params = legged_params(_legged_config(config))
     gamma = float(config["qdsega"]["gamma"])
-    straight = np.zeros((len(track), 2))
+    straight = np.zeros((len(track), np.shape(track)[1]))  # heading 0: no turn either
     straight[:, 0] = optimum * np.arange(len(track))
     return (discounted_return(track, params, gamma)
             / discounted_return(straight, params, gamma))

@@ -51,16 +51,19 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--lateral-weight", type=float, default=None, metavar="W",
                    help="the optimum of (17) with this weight of its lateral term instead of "
                         "the run's (a variant of the reward; the learned gait stays the run's)")
+    p.add_argument("--turn-weight", type=float, default=None, metavar="W",
+                   help="the same with this weight of a turn term, - W |turn| [rad] a step "
+                        "(a variant; the run's own by default, 0 in the paper)")
     p.add_argument("--out", type=Path, default=None, metavar="FILE", help="also write a CSV")
     p.add_argument("--quiet", action="store_true", help="print nothing but the table")
     return p
 
 
-def run_row(run: Path, generation: int, *, lateral_weight: float | None = None
-            ) -> dict[str, Any]:
-    """The table's row of one run (module docstring); ``lateral_weight`` replaces the run's
-    in the optimum of (17). Raises ValueError on a run that is not a legged physics run or
-    has no policy of that generation."""
+def run_row(run: Path, generation: int, *, lateral_weight: float | None = None,
+            turn_weight: float | None = None) -> dict[str, Any]:
+    """The table's row of one run (module docstring); ``lateral_weight`` and ``turn_weight``
+    replace the run's in the optimum of (17). Raises ValueError on a run that is not a
+    legged physics run or has no policy of that generation."""
     try:
         config = read_json(run / "config.json")
         metrics = {int(r["generation"]): r for r in read_csv(run / "metrics.csv")}
@@ -82,6 +85,7 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None
     reference = float(row["optimal_distance_per_step"])
     steps = physics_ceiling.step_table(physics, subset)
     weight = legged.lateral_weight if lateral_weight is None else lateral_weight
+    turn = legged.turn_weight if turn_weight is None else turn_weight
 
     def measured(trial: dict[str, Any] | None) -> tuple[float, float, float, float]:
         """Continuous ratio and heading, the cached ratio and the steps walked on cached
@@ -96,7 +100,7 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None
     trials = {
         "optimal17": physics_ceiling.optimal_policy_trial(
             steps, subset, n, gamma=float(config["qdsega"]["gamma"]),
-            reward_scale=legged.reward_scale, lateral_weight=weight),
+            reward_scale=legged.reward_scale, lateral_weight=weight, turn_weight=turn),
         "ceiling": physics_ceiling.best_trial(steps, subset, n),
         "straight": physics_ceiling.best_trial(steps, subset, n, final_heading_deg=STRAIGHT_DEG),
     }
@@ -107,7 +111,7 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None
         "reference_m": round(reference, 5),
         "learned_ratio": round(float(row["distance_per_step"]) / reference, 3),
         "learned_heading_deg": round(float(row["heading_deg"]), 1),
-        "optimal17_lateral_weight": weight,
+        "optimal17_lateral_weight": weight, "optimal17_turn_weight": turn,
     }
     for name, trial in trials.items():
         ratio, heading, cached, walked = measured(trial)
@@ -126,7 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     for i, run in enumerate(args.runs, start=1):
         start = time.perf_counter()
         try:
-            rows.append(run_row(run, args.generation, lateral_weight=args.lateral_weight))
+            rows.append(run_row(run, args.generation, lateral_weight=args.lateral_weight,
+                                turn_weight=args.turn_weight))
         except ValueError as err:
             fail(str(err), PROG)
         if not args.quiet:

@@ -106,7 +106,7 @@ def best_distance_per_step(task: LeggedTask, subset: ClosedSubset, n_steps: int)
 
 @njit(cache=True)
 def _optimal_policy(du, turn, falls, next_state, c_theta, k_max, gamma, reward_scale,
-                    lateral_weight, tumble_penalty, tol):
+                    lateral_weight, turn_weight, tumble_penalty, tol):
     """Value iteration of the discounted return of (17) over (leg state, heading k),
     ``|k| <= k_max`` (clipped beyond); returns the optimal value and the greedy action of
     every (state, k)."""
@@ -129,6 +129,7 @@ def _optimal_policy(du, turn, falls, next_state, c_theta, k_max, gamma, reward_s
                         k2 = min(max(ki + turn[s, a], 0), width - 1)
                         g = (reward_scale * du[s, a] * cos_k[ki]
                              - lateral_weight * abs(du[s, a]) * sin_k[ki]
+                             - turn_weight * abs(turn[s, a]) * c_theta
                              + gamma * value[next_state[a], k2])
                     if g > best:
                         best = g
@@ -147,10 +148,11 @@ def optimal_policy(task: LeggedTask, subset: ClosedSubset, *, gamma: float
     indexed by (leg state, ``k + k_max``) for the heading ``k c_theta u``.
 
     The light is at infinity on +x, so a step from heading theta pays ``scale du cos(theta)
-    - lateral_weight |du sin(theta)|``; a tumbling step pays the penalty alone and ends the
-    trial; the step limit does not (as in the trial loop), so this is Q-learning's fixed
-    point (1) over exact headings. Found by value iteration; headings are clipped at a full
-    turn either way (``k_max``), which no trial of interest reaches.
+    - lateral_weight |du sin(theta)| - turn_weight |turn|``; a tumbling step pays the
+    penalty alone and ends the trial; the step limit does not (as in the trial loop), so
+    this is Q-learning's fixed point (1) over exact headings. Found by value iteration;
+    headings are clipped at a full turn either way (``k_max``), which no trial of interest
+    reaches.
 
     Raises:
         ValueError: moments not whole multiples of ``u`` (``step_tables``), or ``gamma``
@@ -169,7 +171,8 @@ def _solve(task, subset, gamma):
     step = cfg.c_theta * cfg.u
     k_max = int(np.ceil(2.0 * np.pi / step)) if step > 0 else 0  # a full turn either way
     value, policy = _optimal_policy(*tables, subset.next_state, step, k_max, gamma,
-                                    cfg.reward_scale, cfg.lateral_weight, cfg.tumble_penalty,
+                                    cfg.reward_scale, cfg.lateral_weight, cfg.turn_weight,
+                                    cfg.tumble_penalty,
                                     1e-9)
     return value, policy, k_max, tables
 

@@ -11,6 +11,7 @@ Leg states (the genes' symbols 0-3 are states 1-4):
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -72,6 +73,11 @@ class LeggedConfig:
     reward_scale: float = choice(100.0, "paper: 100 (d(t-1) - d(t)) in (17)", paper=True)
     lateral_weight: float = choice(1.0, "paper: - |y(t) - y(t-1)| in (17), weight 1",
                                    paper=True)
+    turn_weight: float = choice(
+        0.0, "paper: (17) has no turn term; a variant adds - w |theta(t) - theta(t-1)| "
+        "[rad] (issue 12): a step's turn depends on (leg state, action) alone, so the learner "
+        "sees it in every heading state, where the lateral term grows only with the heading",
+        paper=True)
     initial_leg_state: int = choice(FORWARD_DOWN, "every leg forward and down at the start "
                                     "of a trial: a stable stance, ready to drive")
     heading_bins_deg: tuple[float, ...] = choice(
@@ -90,6 +96,8 @@ class LeggedConfig:
         if self.heading_states not in ("outside", "centred"):
             raise ValueError(f"heading_states must be 'outside' or 'centred', got "
                              f"{self.heading_states!r}")
+        if not (math.isfinite(self.turn_weight) and self.turn_weight >= 0.0):
+            raise ValueError(f"turn_weight must be a finite number >= 0, got {self.turn_weight}")
         if self.u <= 0 or self.v < 0 or self.c_u <= 0 or self.c_theta < 0:
             raise ValueError("u, c_u must be > 0 and v, c_theta >= 0")
         if self.initial_leg_state not in (1, 2, 3, 4):

@@ -142,15 +142,15 @@ def _step(data, s, a, s_next, env, rng):
     m = data.model
     f_left, f_right = side_forces(data.states[s], data.states[s_next], data.side, data.broken,
                                   m.u, m.v)
-    x0, y0 = env[0], env[1]
-    x, y, theta = body_step(x0, y0, env[2], f_left, f_right, m.c_u, m.c_theta)
+    x0, y0, theta0 = env[0], env[1], env[2]
+    x, y, theta = body_step(x0, y0, theta0, f_left, f_right, m.c_u, m.c_theta)
     env[0] = x
     env[1] = y
     env[2] = theta
     e2 = observe_bearing(data, env)
     if not data.stable[s_next]:
         return data.params.tumble_penalty, PENALTY, e2, REACHED
-    return step_reward(data.params, x0, y0, x, y), CONTINUE, e2, REACHED
+    return step_reward(data.params, x0, y0, x, y, theta - theta0), CONTINUE, e2, REACHED
 
 
 def optimal_distance_per_step(config: LeggedConfig, working_per_side: tuple[int, int]) -> float:

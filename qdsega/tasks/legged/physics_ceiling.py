@@ -70,7 +70,8 @@ def _world(dx, dy, theta):
 
 
 @njit(cache=True)
-def _optimal_policy(dx, dy, shift, penalty, next_state, h, k_max, gamma, scale, lateral, tol):
+def _optimal_policy(dx, dy, turn, shift, penalty, next_state, h, k_max, gamma, scale, lateral,
+                    turn_weight, tol):
     n_s, n_a = dx.shape
     width = 2 * k_max + 1
     value = np.zeros((n_s, width))
@@ -88,7 +89,8 @@ def _optimal_policy(dx, dy, shift, penalty, next_state, h, k_max, gamma, scale, 
                     else:
                         wx, wy = _world(dx[s, a], dy[s, a], theta)
                         k2 = min(max(ki + shift[s, a], 0), width - 1)
-                        g = scale * wx - lateral * abs(wy) + gamma * value[next_state[a], k2]
+                        g = (scale * wx - lateral * abs(wy) - turn_weight * abs(turn[s, a])
+                             + gamma * value[next_state[a], k2])
                     if g > best:
                         best = g
                         policy[s, ki] = a
@@ -163,14 +165,16 @@ def follow(steps: PhysicsSteps, next_state: np.ndarray, choose: Any, n_steps: in
 
 
 def optimal_policy_trial(steps: PhysicsSteps, subset: ClosedSubset, n_steps: int, *,
-                         gamma: float, reward_scale: float, lateral_weight: float
-                         ) -> dict[str, Any]:
-    """``follow`` of the optimal policy of the discounted return of (17) (module docstring)."""
+                         gamma: float, reward_scale: float, lateral_weight: float,
+                         turn_weight: float = 0.0) -> dict[str, Any]:
+    """``follow`` of the optimal policy of the discounted return of (17) (module docstring),
+    less ``turn_weight |turn|`` a step where the reward has a turn term (a variant)."""
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"gamma must be in [0, 1), got {gamma}")
     h, k_max, shift = _lattice(steps)
-    policy = _optimal_policy(steps.dx, steps.dy, shift, steps.penalty, subset.next_state,
-                             h, k_max, gamma, reward_scale, lateral_weight, 1e-9)
+    policy = _optimal_policy(steps.dx, steps.dy, steps.turn, shift, steps.penalty,
+                             subset.next_state, h, k_max, gamma, reward_scale, lateral_weight,
+                             turn_weight, 1e-9)
     return follow(steps, subset.next_state, lambda t, s, k: policy[s, k], n_steps)
 
 

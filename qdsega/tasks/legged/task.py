@@ -31,6 +31,7 @@ class LeggedParams(NamedTuple):
     tumble_penalty: float
     reward_scale: float
     lateral_weight: float
+    turn_weight: float
     heading_bins: np.ndarray  # (n,) bearing boundaries [rad]: a state between two, the
     # last beyond both ends; or, heading_open, (n - 1,) splits of n open-ended states
     heading_open: bool
@@ -41,7 +42,8 @@ def legged_params(config: LeggedConfig) -> LeggedParams:
     if config.heading_states == "centred":  # the angles are the states' centres
         bins = 0.5 * (bins[:-1] + bins[1:])
     return LeggedParams(config.light_distance, config.tumble_penalty, config.reward_scale,
-                        config.lateral_weight, bins, config.heading_states == "centred")
+                        config.lateral_weight, config.turn_weight, bins,
+                        config.heading_states == "centred")
 
 
 def foot_positions(config: LeggedConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -89,21 +91,31 @@ def reset_pose(data, env, rng):
 
 
 @njit(cache=True)
-def step_reward(prm, x0, y0, x, y):
+def step_reward(prm, x0, y0, x, y, turn):
     """(17): r = 100 (d(t-1) - d(t)) - |y(t) - y(t-1)|, d the distance to the light (the
-    lateral term's weight, 1 in the paper, is ``LeggedConfig.lateral_weight``)."""
+    lateral term's weight, 1 in the paper, is ``LeggedConfig.lateral_weight``), less
+    ``turn_weight |turn|`` for the step's turn [rad] (0 in the paper: a variant)."""
     d0 = math.hypot(prm.light_distance - x0, y0)
     d1 = math.hypot(prm.light_distance - x, y)
-    return prm.reward_scale * (d0 - d1) - prm.lateral_weight * abs(y - y0)
+    return (prm.reward_scale * (d0 - d1) - prm.lateral_weight * abs(y - y0)
+            - prm.turn_weight * abs(turn))
 
 
 def discounted_return(track: np.ndarray, params: LeggedParams, gamma: float) -> float:
     """The return sum_t gamma^t r(t) of reward (17) along a pose track ``(n + 1, >= 2)``
-    (x, y after each step, the first the start), as the learner weighs a trial from its
-    start; a tumble's penalty is not in it (the track is where the body went)."""
+    (x, y and, where the reward has a turn term, the heading [rad] after each step, the
+    first the start), as the learner weighs a trial from its start; a tumble's penalty is
+    not in it (the track is where the body went).
+
+    Raises:
+        ValueError: a turn term and a track without headings.
+    """
     track = np.asarray(track, dtype=float)
-    rewards = [step_reward(params, a[0], a[1], b[0], b[1])
-               for a, b in zip(track[:-1], track[1:], strict=True)]
+    if params.turn_weight != 0.0 and track.shape[1] < 3:
+        raise ValueError("a reward with a turn term needs the track's headings (column 2)")
+    turns = np.diff(track[:, 2]) if track.shape[1] >= 3 else np.zeros(len(track) - 1)
+    rewards = [step_reward(params, a[0], a[1], b[0], b[1], t)
+               for a, b, t in zip(track[:-1], track[1:], turns, strict=True)]
     return float(sum(gamma ** t * r for t, r in enumerate(rewards)))
 
 

@@ -119,19 +119,22 @@ def _best_discounted_return(task, subset, gamma, depth, state=0, theta=0.0):
                 out = max(out, cfg.tumble_penalty)  # the trial ends
             else:
                 out = max(out, cfg.reward_scale * dx - cfg.lateral_weight * abs(dy)
+                          - cfg.turn_weight * abs(theta2 - theta)
                           + gamma * best(int(s2), round(theta2, 9), d - 1))
         return out
 
     return best(state, round(theta, 9), depth)
 
 
-def test_the_optimal_policy_is_the_best_of_every_sequence_and_walks_as_simulated():
+@pytest.mark.parametrize("turn_weight", [0.0, 2.0])
+def test_the_optimal_policy_is_the_best_of_every_sequence_and_walks_as_simulated(turn_weight):
     """Value iteration against brute force over every 9-step sequence (the discounted tail
     beyond is below 0.3^9 x 100 / 0.7 = 0.003), on a broken body that turns 0.5 rad a unit
-    of moment so that headings matter; then the trial it walks against simulation."""
+    of moment so that headings matter, with and without a turn term; then the trial it
+    walks against simulation."""
     from qdsega.tasks.legged.ceiling import optimal_policy, optimal_policy_trial, step_tables
 
-    cfg = LeggedConfig(c_theta=0.5, lateral_weight=20.0)
+    cfg = LeggedConfig(c_theta=0.5, lateral_weight=20.0, turn_weight=turn_weight)
     task = LeggedTask.minimal(cfg, (1, 3), evaluation_steps=12)
     rng = np.random.default_rng(11)
     subset = _subset(task, np.concatenate([rng.integers(0, 4, size=(5, 12)),

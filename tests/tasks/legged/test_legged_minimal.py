@@ -111,6 +111,48 @@ def test_reward_17_by_hand():
     assert reward == pytest.approx(100.0 * d_drop - 100.0 * abs(dy))
 
 
+def test_the_turn_term_charges_a_steps_turn_at_any_heading():
+    """The variant's - w |theta(t) - theta(t-1)|: a step that turns pays w x its turn [rad]
+    more than under (17) as written, whatever the heading it starts from; a straight step
+    pays nothing more."""
+    turning = np.array([legs(1, 1), legs(1, 2)])  # only the right side drives: it turns
+    straight = np.array([legs(1, 1), legs(2, 2)])
+    plain, charged = (LeggedMinimalTask(dataclasses.replace(CFG, turn_weight=w))
+                      for w in (0.0, 30.0))
+    for heading in (0.0, 0.7, -1.2):
+        env = np.array([0.0, 0.0, heading])
+        r0, _, _, _ = _step(kernel_data(plain, turning), 0, 0, 1, env, np.random.default_rng(0))
+        turn = env[2] - heading
+        assert abs(turn) > 1e-3
+        env = np.array([0.0, 0.0, heading])
+        r1, _, _, _ = _step(kernel_data(charged, turning), 0, 0, 1, env,
+                            np.random.default_rng(0))
+        assert r1 == pytest.approx(r0 - 30.0 * abs(turn), abs=1e-12)
+        env = np.array([0.0, 0.0, heading])
+        r0, _, _, _ = _step(kernel_data(plain, straight), 0, 0, 1, env, np.random.default_rng(0))
+        env = np.array([0.0, 0.0, heading])
+        r1, _, _, _ = _step(kernel_data(charged, straight), 0, 0, 1, env,
+                            np.random.default_rng(0))
+        assert r1 == r0
+
+
+@pytest.mark.parametrize("weight", [-1.0, float("nan"), float("inf")])
+def test_a_turn_weight_that_is_not_a_finite_nonnegative_number_is_refused(weight):
+    with pytest.raises(ValueError, match="turn_weight"):
+        dataclasses.replace(CFG, turn_weight=weight)
+
+
+def test_a_return_with_a_turn_term_needs_headings():
+    from qdsega.tasks.legged.task import discounted_return, legged_params
+
+    params = legged_params(dataclasses.replace(CFG, turn_weight=10.0))
+    track = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.1], [0.10, 0.0, 0.1]])
+    plain = discounted_return(track, legged_params(CFG), 0.9)
+    assert discounted_return(track, params, 0.9) == pytest.approx(plain - 10.0 * 0.1)
+    with pytest.raises(ValueError, match="headings"):
+        discounted_return(track[:, :2], params, 0.9)
+
+
 def test_tumble_ends_the_trial_with_the_penalty():
     states = np.array([legs(1, 1), legs(1, 3)])  # the right side lifts every leg
     task = LeggedMinimalTask(CFG)

@@ -78,6 +78,18 @@ def test_the_reward_asks_for_a_turn_that_a_heavier_lateral_term_forbids():
                                 reward_scale=100.0)
 
 
+def test_a_turn_term_makes_the_optimum_take_the_straight_step_at_every_heading():
+    # the same two steps: a turn term of 30 / rad charges the turning one 30 x 8 x 0.25 deg
+    # = 1.05 a step, more than the 0.1 it walks farther, and it does so from the first step
+    # on, where the lateral term, still near zero at heading 0, does not
+    steps, subset = one_state([0.050, 0.049], [8 * H, 0.0])
+    options = {"gamma": 0.9, "reward_scale": 100.0, "lateral_weight": 1.0}
+    charged = pc.optimal_policy_trial(steps, subset, 30, turn_weight=30.0, **options)
+    assert charged["actions"] == [1] * 30 and charged["heading_deg"] == 0.0
+    cheap = pc.optimal_policy_trial(steps, subset, 30, turn_weight=1.0, **options)
+    assert cheap["actions"][0] == 0  # 0.035 a step is less than the 0.1
+
+
 def test_the_optimal_policy_never_takes_a_step_that_ends_the_trial_when_another_walks():
     steps, subset = one_state([0.2, 0.01], [0.0, 0.0], penalty=[-100.0, np.nan])
     trial = pc.optimal_policy_trial(steps, subset, 10, gamma=0.9, reward_scale=100.0,
