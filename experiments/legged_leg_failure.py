@@ -16,7 +16,7 @@ import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from qdsega.cli import (
     OneLineParser,
@@ -31,7 +31,7 @@ from qdsega.cli import (
     run_record,
     seed_int,
 )
-from qdsega.config import pick_minimal_model
+from qdsega.config import parse_override, pick_minimal_model
 from qdsega.rundir import RunDirError
 from qdsega.runner import Run
 from qdsega.tasks.legged.config import (
@@ -60,6 +60,11 @@ class LeggedExperimentConfig:
     preset: str = DEFAULT_PRESET
     minimal_model: str = "svinin"  # the minimal backend's constants (MINIMAL_MODELS)
     video: bool = False  # render the greedy gaits before the failure and at the end
+    #: ``physics.FIELD=VALUE`` overrides of settings that change only how fast a run goes
+    #: (``SPEED_ONLY_PHYSICS``): applied to the preset's physics section without naming a
+    #: variant, so that a run resumes under other values of them or none (they are left out
+    #: of the run's digest, with those fields themselves)
+    speed_overrides: tuple[str, ...] = ()
 
     @property
     def n_generations(self) -> int:
@@ -84,9 +89,12 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
     legged = minimal_model.apply(preset.legged)
     check_can_stand(legged, cfg.broken_legs)  # a side without a leg, or no standing stance
     check_physics_section(preset, cfg.backend)
+    if cfg.speed_overrides and cfg.backend != "physics":
+        raise ValueError("the physics section sets the MuJoCo backend: overrides of it need "
+                         "--backend physics")
     physics = None
     if cfg.backend == "physics":
-        physics = preset.physics
+        physics = dataclasses.replace(preset.physics, **speed_settings(cfg.speed_overrides))
 
         def make(legs):
             return LeggedTask.physics(legged, legs, physics,
@@ -107,7 +115,8 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
         n_generations=cfg.n_generations, out=out, record=record, qdsega=qd, ga=preset.ga,
         seed=cfg.seed, record_at=cfg.recorded_generations(),
         label=f"legged seed {cfg.seed} ({cfg.backend})",
-        speed_only=tuple(f"physics.{name}" for name in SPEED_ONLY_PHYSICS),
+        speed_only=(*(f"physics.{name}" for name in SPEED_ONLY_PHYSICS),
+                    "experiment_config.speed_overrides"),
         on_record=_video_hook(out, {cfg.generations_before, cfg.n_generations})
         if cfg.video else None,
     )
@@ -197,14 +206,40 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def speed_settings(overrides: tuple[str, ...]) -> dict[str, Any]:
+    """``{field: value}`` of speed-only ``physics.FIELD=VALUE`` overrides.
+
+    Raises:
+        ValueError: one is not of a speed-only physics setting, or not a value of it.
+    """
+    out = {}
+    for text in overrides:
+        section, name, value = parse_override(text, PRESETS[DEFAULT_PRESET])
+        if section != "physics" or name not in SPEED_ONLY_PHYSICS:
+            raise ValueError(f"{text!r} is not of a speed-only physics setting "
+                             f"({', '.join(SPEED_ONLY_PHYSICS)})")
+        out[name] = value
+    return out
+
+
+def is_speed_override(text: str) -> bool:
+    """Whether ``--override`` ``text`` names a speed-only physics setting."""
+    name = text.partition("=")[0]
+    return name in {f"physics.{f}" for f in SPEED_ONLY_PHYSICS}
+
+
 def config_from_args(args: argparse.Namespace) -> LeggedExperimentConfig:
-    """The run's configuration; raises ValueError on a bad override."""
+    """The run's configuration: overrides of speed-only physics settings apart, the others
+    naming a variant of the preset; raises ValueError on a bad override."""
+    speed = tuple(o for o in args.override if is_speed_override(o))
+    speed_settings(speed)  # checked here, applied by build_run
     return LeggedExperimentConfig(
         seed=args.seed, backend=args.backend, generations_before=args.generations_before,
         generations_after=args.generations_after, trials=args.trials,
         broken_legs=args.broken_legs,
-        preset=apply_overrides(PRESETS, args.preset, args.override),
-        minimal_model=args.minimal_model, video=args.video)
+        preset=apply_overrides(PRESETS, args.preset,
+                               [o for o in args.override if not is_speed_override(o)]),
+        minimal_model=args.minimal_model, video=args.video, speed_overrides=speed)
 
 
 def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int:

@@ -619,7 +619,12 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken
 
     # the red nose marks the front in both; two folded red legs add far more
     assert red_pixels(broken) / len(broken) > 3 * red_pixels(intact) / len(intact)
-    _run(tmp_path, "part", stop_after=2)
+    # begun under other speed-only settings, resumed under the preset's: the same run (they
+    # name no variant, so the resumed run is not refused as another's)
+    _run(tmp_path, "part", "--override", "physics.nthread=1", "--override",
+         "physics.batch_limit=16", stop_after=2)
+    begun = json.loads((tmp_path / "part" / "config.json").read_text())
+    assert begun["physics"]["nthread"] == 1 and begun["preset"]["name"] == "paper"
     _run(tmp_path, "part", "--resume")  # as a fresh process would: an empty step cache
 
     def results(path):  # what the cache holds, the physics done and the time differ
@@ -647,6 +652,18 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken
         legged_turning.run_row(full, 1)
     with pytest.raises(ValueError, match="not a run directory"):
         legged_turning.run_row(tmp_path, 3)
+
+
+def test_a_speed_only_override_needs_physics_and_a_speed_only_setting(tmp_path, capsys):
+    from experiments import legged_leg_failure as exp
+
+    for override, message in (("physics.nthread=1", "--backend physics"),
+                              ("physics.nthread=0", "nthread")):
+        with pytest.raises(SystemExit) as err:
+            exp.main(["--seed", "0", "--out", str(tmp_path / "s"), "--override", override,
+                      *(["--backend", "physics"] if "=0" in override else [])])
+        assert err.value.code == 2 and message in capsys.readouterr().err
+        assert not (tmp_path / "s").exists()
 
 
 def test_video_needs_physics(tmp_path, capsys) -> None:
