@@ -15,28 +15,42 @@ the steps it walks on cached steps before one ends it (the two farthest walk the
 beside the learned greedy gait's (the run's ``metrics.csv``). Reading: if ``straight``
 walks as far as the learned gait, the actions allow straight walking at no cost; if
 ``optimal17`` turns too, the reward does not ask for it; if it does not, the learner
-misses it. Prints a Markdown table; ``--out FILE`` also writes it as CSV.
+misses it.
+
+``--relearn K`` adds what the learner itself makes of the same actions under the reward
+of ``--lateral-weight`` / ``--turn-weight``: K generations' trials of Q-learning (the run's
+alpha, gamma, temperature and trial length, its four heading states) on the generation's
+closed subset, from its recorded Q-table, the random numbers from ``--seed``; its greedy
+gait is run continuously (``relearned_*``). Under the run's own reward it stays near the
+learned gait; where ``optimal17`` walks straight under a variant and ``relearned`` does
+not, the heading states hide what the reward asks for. Prints a Markdown table; ``--out
+FILE`` also writes it as CSV.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from experiments.legged_physics_table import markdown
-from qdsega.cli import OneLineParser, fail
-from qdsega.config import from_record
+from qdsega.cli import OneLineParser, bounded_int, fail
+from qdsega.config import QDSEGAConfig, from_record
 from qdsega.io import read_csv, read_json, write_csv
+from qdsega.layered import Outcome
 from qdsega.policy import load_policy
+from qdsega.qlearning import run_trials
 from qdsega.rundir import EPISODES
 from qdsega.tasks.legged import physics_ceiling
 from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.physics import LeggedPhysics
 from qdsega.tasks.legged.reference import continuous_run
-from qdsega.tasks.legged.task import wrapped_deg
+from qdsega.tasks.legged.task import LeggedTask, wrapped_deg
 
 PROG = "python -m experiments.legged_turning"
 STRAIGHT_DEG = 10.0  # issue 12: |heading| <= 10 deg after the trial
@@ -54,15 +68,21 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--turn-weight", type=float, default=None, metavar="W",
                    help="the same with this weight of a turn term, - W |turn| [rad] a step "
                         "(a variant; the run's own by default, 0 in the paper)")
+    p.add_argument("--relearn", type=bounded_int(0, 1000), default=0, metavar="K",
+                   help="also relearn K generations' trials on the actions under that reward "
+                        "(module docstring; default 0: not)")
+    p.add_argument("--seed", type=int, default=0, help="the relearning's random numbers")
     p.add_argument("--out", type=Path, default=None, metavar="FILE", help="also write a CSV")
     p.add_argument("--quiet", action="store_true", help="print nothing but the table")
     return p
 
 
 def run_row(run: Path, generation: int, *, lateral_weight: float | None = None,
-            turn_weight: float | None = None) -> dict[str, Any]:
+            turn_weight: float | None = None, relearn: int = 0, seed: int = 0
+            ) -> dict[str, Any]:
     """The table's row of one run (module docstring); ``lateral_weight`` and ``turn_weight``
-    replace the run's in the optimum of (17). Raises ValueError on a run that is not a
+    replace the run's in the optimum of (17) and in ``relearn`` generations' Q-learning
+    (0: none) with random numbers from ``seed``. Raises ValueError on a run that is not a
     legged physics run or has no policy of that generation."""
     try:
         config = read_json(run / "config.json")
@@ -80,7 +100,7 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None,
     broken = tuple(exp["broken_legs"]) if generation > exp["generations_before"] else ()
     n = int(config["qdsega"]["max_steps_per_trial"])
     physics = LeggedPhysics(legged, broken, physics_config, evaluation_steps=n)
-    subset, _ = load_policy(policy)
+    subset, q = load_policy(policy)
     row = metrics[generation]
     reference = float(row["optimal_distance_per_step"])
     steps = physics_ceiling.step_table(physics, subset)
@@ -113,6 +133,14 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None,
         "learned_heading_deg": round(float(row["heading_deg"]), 1),
         "optimal17_lateral_weight": weight, "optimal17_turn_weight": turn,
     }
+    if relearn:
+        variant = dataclasses.replace(legged, lateral_weight=weight, turn_weight=turn)
+        relearned = relearned_actions(
+            LeggedTask(variant, broken, physics, evaluation_steps=n), subset, q,
+            from_record(QDSEGAConfig, config["qdsega"]), relearn, np.random.default_rng(seed))
+        trials["relearned"] = {"actions": relearned["actions"],
+                               "x": relearned["x"], "walked": relearned["walked"]}
+        out["relearned_generations"] = relearn
     for name, trial in trials.items():
         ratio, heading, cached, walked = measured(trial)
         out[f"{name}_ratio"] = round(ratio, 3)
@@ -120,6 +148,24 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None,
         out[f"{name}_cached_ratio"] = round(cached, 3)
         out[f"{name}_cached_steps"] = walked
     return out
+
+
+def relearned_actions(task: LeggedTask, subset: Any, q: np.ndarray, qd: QDSEGAConfig,
+                      generations: int, rng: np.random.Generator) -> dict[str, Any]:
+    """The greedy trial's actions, x and steps walked (a step that ends it: where) on the
+    cached steps after ``generations`` x ``qd.trials_per_generation`` Q-learning trials of
+    ``task`` (its reward and heading states) on ``subset``, from a copy of ``q``."""
+    q = np.array(q, dtype=np.float64, copy=True)
+    for _ in range(generations):
+        run_trials(task.kernels(), task.data(subset), q, subset.next_state, initial=0,
+                   n_trials=qd.trials_per_generation, max_steps=qd.max_steps_per_trial,
+                   alpha=qd.alpha, gamma=qd.gamma, temperature=qd.temperature,
+                   env_size=task.env_size, rng=rng, provide=task.provide, guess=task.guess)
+    episode = task.greedy(subset, q)
+    walked = len(episode.actions) - int(episode.outcome in (Outcome.PENALTY,
+                                                            Outcome.LOWER_AGENT_PENALTY))
+    return {"actions": [int(a) for a in episode.actions], "x": float(episode.env[-1, 0]),
+            "walked": walked}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -131,7 +177,8 @@ def main(argv: list[str] | None = None) -> int:
         start = time.perf_counter()
         try:
             rows.append(run_row(run, args.generation, lateral_weight=args.lateral_weight,
-                                turn_weight=args.turn_weight))
+                                turn_weight=args.turn_weight, relearn=args.relearn,
+                                seed=args.seed))
         except ValueError as err:
             fail(str(err), PROG)
         if not args.quiet:

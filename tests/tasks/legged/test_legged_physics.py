@@ -36,6 +36,7 @@ from qdsega.tasks.legged.support import (
     support_check,
     support_scan,
 )
+from qdsega.tasks.legged.task import LeggedTask
 
 MODEL_DIR = model_dir("legged12")
 STEPS = PRESETS["paper"].qdsega.max_steps_per_trial
@@ -577,6 +578,7 @@ def _run(tmp_path, name, *extra, stop_after=None):
 
 
 def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken) -> None:
+    broken_physics = broken  # the name is taken for a video below
     full = _run(tmp_path, "full", "--video")
     rows = (full / "metrics.csv").read_text().splitlines()
     assert len(rows) == 4 and "cached_steps" in rows[0]
@@ -648,6 +650,21 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken
     assert row["optimal17_cached_steps"] <= 30
     # the farthest trials never take a step that ends them
     assert math.isnan(row["straight_cached_ratio"]) or row["straight_cached_steps"] == 30
+    # relearning: no trials give back the run's own greedy gait (the same kernels, data and
+    # table as the run); a generation's trials under a variant reward give a gait run on
+    record = json.loads((full / "episodes" / "gen003.json").read_text())
+    from qdsega.config import QDSEGAConfig
+    from qdsega.policy import load_policy
+
+    subset, q = load_policy(full / "episodes" / "gen003.policy.npz")
+    task = LeggedTask(CONFIG, (1, 3), broken_physics, evaluation_steps=STEPS)  # the run's
+    again = legged_turning.relearned_actions(
+        task, subset, q, QDSEGAConfig(trials_per_generation=60), 0, np.random.default_rng(0))
+    assert again["actions"] == record["episode"]["actions"]
+    variant = legged_turning.run_row(full, 3, turn_weight=100.0, relearn=1, seed=5)
+    assert variant["relearned_generations"] == 1 and variant["optimal17_turn_weight"] == 100.0
+    assert variant["relearned_cached_steps"] <= 30 and math.isfinite(variant["relearned_ratio"])
+    assert variant == legged_turning.run_row(full, 3, turn_weight=100.0, relearn=1, seed=5)
     with pytest.raises(ValueError, match="generation 1 was not recorded"):
         legged_turning.run_row(full, 1)
     with pytest.raises(ValueError, match="not a run directory"):
