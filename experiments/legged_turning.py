@@ -23,7 +23,9 @@ alpha, gamma, temperature and trial length, its four heading states) on the gene
 closed subset, from its recorded Q-table, the random numbers from ``--seed``; its greedy
 gait is run continuously (``relearned_*``). Under the run's own reward it stays near the
 learned gait; where ``optimal17`` walks straight under a variant and ``relearned`` does
-not, the heading states hide what the reward asks for. Prints a Markdown table; ``--out
+not, the heading states hide what the reward asks for. ``--heading-angles A,B,...``
+relearns with other (centred) heading states instead, each new state's row of the table
+copied from the old state its centre lies in. Prints a Markdown table; ``--out
 FILE`` also writes it as CSV.
 """
 
@@ -34,7 +36,7 @@ import dataclasses
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -72,18 +74,58 @@ def parser() -> argparse.ArgumentParser:
                    help="also relearn K generations' trials on the actions under that reward "
                         "(module docstring; default 0: not)")
     p.add_argument("--seed", type=int, default=0, help="the relearning's random numbers")
+    p.add_argument("--heading-angles", type=_angles, default=None, metavar="A,B,...",
+                   help="relearn with centred heading states on these angles [deg] "
+                        "(default: the run's)")
     p.add_argument("--out", type=Path, default=None, metavar="FILE", help="also write a CSV")
     p.add_argument("--quiet", action="store_true", help="print nothing but the table")
     return p
 
 
+def _angles(text: str) -> tuple[float, ...]:
+    """An argparse type: comma-separated increasing angles [deg], at least two."""
+    try:
+        angles = tuple(float(a) for a in text.split(","))
+        LeggedConfig(heading_bins_deg=angles, heading_states="centred")
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected at least two increasing angles [deg], e.g. -45,-15,15,45; got {text!r}"
+        ) from None
+    return angles
+
+
+def state_centres(config: LeggedConfig) -> np.ndarray:
+    """``(n_exterior,)`` a bearing [rad] inside each heading state of ``config``: the angle a
+    centred state is centred on; the middle of an ``outside`` state, and straight behind for
+    the one beyond both ends."""
+    angles = np.radians(config.heading_bins_deg)
+    if config.heading_states == "centred":
+        return angles
+    return np.append(0.5 * (angles[:-1] + angles[1:]), np.pi)
+
+
+def carry_heading_states(q: np.ndarray, old: LeggedConfig, new: LeggedConfig) -> np.ndarray:
+    """``q`` ``(n_states, old.n_exterior, n_actions)`` as a table over ``new``'s heading
+    states: each new state's rows are the old state its centre lies in."""
+    from qdsega.tasks.legged.task import legged_params, observe_bearing
+
+    class _Data(NamedTuple):
+        params: Any
+
+    data = _Data(legged_params(old))
+    # observe_bearing reads the light's bearing of a body at the origin turned by -b as b
+    old_of = [observe_bearing(data, np.array([0.0, 0.0, -b])) for b in state_centres(new)]
+    return np.ascontiguousarray(q[:, old_of, :])
+
+
 def run_row(run: Path, generation: int, *, lateral_weight: float | None = None,
-            turn_weight: float | None = None, relearn: int = 0, seed: int = 0
-            ) -> dict[str, Any]:
+            turn_weight: float | None = None, relearn: int = 0, seed: int = 0,
+            heading_angles: tuple[float, ...] | None = None) -> dict[str, Any]:
     """The table's row of one run (module docstring); ``lateral_weight`` and ``turn_weight``
     replace the run's in the optimum of (17) and in ``relearn`` generations' Q-learning
-    (0: none) with random numbers from ``seed``. Raises ValueError on a run that is not a
-    legged physics run or has no policy of that generation."""
+    (0: none) with random numbers from ``seed``, on centred heading states on
+    ``heading_angles`` where given (``carry_heading_states``). Raises ValueError on a run
+    that is not a legged physics run or has no policy of that generation."""
     try:
         config = read_json(run / "config.json")
         metrics = {int(r["generation"]): r for r in read_csv(run / "metrics.csv")}
@@ -135,12 +177,17 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None,
     }
     if relearn:
         variant = dataclasses.replace(legged, lateral_weight=weight, turn_weight=turn)
+        if heading_angles is not None:
+            variant = dataclasses.replace(variant, heading_bins_deg=heading_angles,
+                                          heading_states="centred")
+            q = carry_heading_states(q, legged, variant)
         relearned = relearned_actions(
             LeggedTask(variant, broken, physics, evaluation_steps=n), subset, q,
             from_record(QDSEGAConfig, config["qdsega"]), relearn, np.random.default_rng(seed))
         trials["relearned"] = {"actions": relearned["actions"],
                                "x": relearned["x"], "walked": relearned["walked"]}
         out["relearned_generations"] = relearn
+        out["relearned_heading_angles"] = ",".join(f"{a:g}" for a in variant.heading_bins_deg)
     for name, trial in trials.items():
         ratio, heading, cached, walked = measured(trial)
         out[f"{name}_ratio"] = round(ratio, 3)
@@ -178,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             rows.append(run_row(run, args.generation, lateral_weight=args.lateral_weight,
                                 turn_weight=args.turn_weight, relearn=args.relearn,
-                                seed=args.seed))
+                                seed=args.seed, heading_angles=args.heading_angles))
         except ValueError as err:
             fail(str(err), PROG)
         if not args.quiet:
