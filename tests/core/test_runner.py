@@ -186,4 +186,6 @@ def test_the_legged_experiment_names_its_speed_only_settings():
     from qdsega.tasks.legged.config import SPEED_ONLY_PHYSICS
 
     run = build_run(LeggedExperimentConfig(trials=20), Path("unused"))
-    assert run.speed_only == tuple(f"physics.{k}" for k in SPEED_ONLY_PHYSICS)
+    # the settings themselves, and the record of --override's of them (not a variant)
+    assert run.speed_only == (*(f"physics.{k}" for k in SPEED_ONLY_PHYSICS),
+                              "experiment_config.speed_overrides")
