@@ -25,7 +25,9 @@ gait is run continuously (``relearned_*``). Under the run's own reward it stays 
 learned gait; where ``optimal17`` walks straight under a variant and ``relearned`` does
 not, the heading states hide what the reward asks for. ``--heading-angles A,B,...``
 relearns with other (centred) heading states instead, each new state's row of the table
-copied from the old state its centre lies in. Prints a Markdown table; ``--out
+copied from the old state its centre lies in; ``--fresh`` starts from a new table (the
+run's ``q_init`` everywhere) instead of the recorded one, and ``--temperature T`` explores
+with another Boltzmann temperature than the run's. Prints a Markdown table; ``--out
 FILE`` also writes it as CSV.
 """
 
@@ -74,6 +76,10 @@ def parser() -> argparse.ArgumentParser:
                    help="also relearn K generations' trials on the actions under that reward "
                         "(module docstring; default 0: not)")
     p.add_argument("--seed", type=int, default=0, help="the relearning's random numbers")
+    p.add_argument("--temperature", type=float, default=None, metavar="T",
+                   help="relearn with this Boltzmann temperature (default: the run's)")
+    p.add_argument("--fresh", action="store_true",
+                   help="relearn from a new table (the run's q_init) instead of the recorded")
     p.add_argument("--heading-angles", type=_angles, default=None, metavar="A,B,...",
                    help="relearn with centred heading states on these angles [deg] "
                         "(default: the run's)")
@@ -120,11 +126,13 @@ def carry_heading_states(q: np.ndarray, old: LeggedConfig, new: LeggedConfig) ->
 
 def run_row(run: Path, generation: int, *, lateral_weight: float | None = None,
             turn_weight: float | None = None, relearn: int = 0, seed: int = 0,
-            heading_angles: tuple[float, ...] | None = None) -> dict[str, Any]:
+            heading_angles: tuple[float, ...] | None = None, fresh: bool = False,
+            temperature: float | None = None) -> dict[str, Any]:
     """The table's row of one run (module docstring); ``lateral_weight`` and ``turn_weight``
     replace the run's in the optimum of (17) and in ``relearn`` generations' Q-learning
     (0: none) with random numbers from ``seed``, on centred heading states on
-    ``heading_angles`` where given (``carry_heading_states``). Raises ValueError on a run
+    ``heading_angles`` where given (``carry_heading_states``), from a new table where
+    ``fresh``, at ``temperature`` where given. Raises ValueError on a run
     that is not a legged physics run or has no policy of that generation."""
     try:
         config = read_json(run / "config.json")
@@ -181,12 +189,19 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None,
             variant = dataclasses.replace(variant, heading_bins_deg=heading_angles,
                                           heading_states="centred")
             q = carry_heading_states(q, legged, variant)
+        qd = from_record(QDSEGAConfig, config["qdsega"])
+        if temperature is not None:
+            qd = dataclasses.replace(qd, temperature=temperature)
+        if fresh:
+            q = np.full((subset.n_states, variant.n_exterior, subset.n_actions), qd.q_init)
         relearned = relearned_actions(
-            LeggedTask(variant, broken, physics, evaluation_steps=n), subset, q,
-            from_record(QDSEGAConfig, config["qdsega"]), relearn, np.random.default_rng(seed))
+            LeggedTask(variant, broken, physics, evaluation_steps=n), subset, q, qd, relearn,
+            np.random.default_rng(seed))
         trials["relearned"] = {"actions": relearned["actions"],
                                "x": relearned["x"], "walked": relearned["walked"]}
         out["relearned_generations"] = relearn
+        out["relearned_from"] = "new table" if fresh else "recorded table"
+        out["relearned_temperature"] = qd.temperature
         out["relearned_heading_angles"] = ",".join(f"{a:g}" for a in variant.heading_bins_deg)
     for name, trial in trials.items():
         ratio, heading, cached, walked = measured(trial)
@@ -225,7 +240,8 @@ def main(argv: list[str] | None = None) -> int:
         try:
             rows.append(run_row(run, args.generation, lateral_weight=args.lateral_weight,
                                 turn_weight=args.turn_weight, relearn=args.relearn,
-                                seed=args.seed, heading_angles=args.heading_angles))
+                                seed=args.seed, heading_angles=args.heading_angles,
+                                fresh=args.fresh, temperature=args.temperature))
         except ValueError as err:
             fail(str(err), PROG)
         if not args.quiet:

@@ -665,6 +665,12 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken
     assert variant["relearned_generations"] == 1 and variant["optimal17_turn_weight"] == 100.0
     assert variant["relearned_cached_steps"] <= 30 and math.isfinite(variant["relearned_ratio"])
     assert variant == legged_turning.run_row(full, 3, turn_weight=100.0, relearn=1, seed=5)
+    assert variant["relearned_from"] == "recorded table"
+    fresh = legged_turning.run_row(full, 3, relearn=1, fresh=True, temperature=3.0,
+                                   heading_angles=(-45.0, -15.0, -5.0, 5.0, 15.0, 45.0))
+    assert fresh["relearned_from"] == "new table" and fresh["relearned_temperature"] == 3.0
+    assert fresh["relearned_heading_angles"] == "-45,-15,-5,5,15,45"
+    assert fresh["relearned_cached_steps"] <= 30 and math.isfinite(fresh["relearned_ratio"])
     with pytest.raises(ValueError, match="generation 1 was not recorded"):
         legged_turning.run_row(full, 1)
     with pytest.raises(ValueError, match="not a run directory"):
