@@ -31,6 +31,8 @@ from qdsega.cli import (
     run_and_report,
     run_record,
     seed_int,
+    speed_settings,
+    split_speed_overrides,
 )
 from qdsega.config import pick_minimal_model
 from qdsega.rundir import RunDirError
@@ -39,6 +41,7 @@ from qdsega.tasks.arm.config import (
     DEFAULT_PRESET,
     MINIMAL_MODELS,
     PRESETS,
+    SPEED_ONLY_PHYSICS,
     ArmConfig,
 )
 from qdsega.tasks.arm.task import ArmTask, check_feasible
@@ -70,6 +73,9 @@ class ArmExperimentConfig:
     servo_profile: Literal["ramp", "tracking"] = "ramp"  # physics: what the servos are told
     shadow: bool = False  # physics: each generation's trials also on the minimal model
     video: bool = False  # render the greedy episodes of the recorded generations
+    #: ``physics.FIELD=VALUE`` overrides of speed-only settings (``SPEED_ONLY_PHYSICS``):
+    #: applied without naming a variant, left out of the run's digest with those fields
+    speed_overrides: tuple[str, ...] = ()
 
     @property
     def n_generations(self) -> int:
@@ -103,11 +109,15 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         raise ValueError("--shadow runs the minimal model beside physics: it needs --backend "
                          "physics")
     check_physics_section(preset, cfg.backend)
+    if cfg.speed_overrides and cfg.backend != "physics":
+        raise ValueError("the physics section sets the MuJoCo backend: overrides of it need "
+                         "--backend physics")
     physics = None
     if cfg.backend == "physics":
         from qdsega.tasks.arm.physics import transition_cache
 
-        physics = preset.physics
+        physics = dataclasses.replace(
+            preset.physics, **speed_settings(cfg.speed_overrides, preset, SPEED_ONLY_PHYSICS))
         if cfg.servo_profile != "ramp":  # --servo-profile tracking: physics.servo_profile
             physics = dataclasses.replace(physics, servo_profile=cfg.servo_profile)
         cache = transition_cache(arm_before.n_links)  # moves do not depend on goal or orbit
@@ -145,6 +155,8 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         seed=cfg.seed, record_at={cfg.generations_before, cfg.n_generations},
         keep_state_at={cfg.generations_before}, shadow_for=shadow_for,
         label=f"arm {cfg.case} seed {cfg.seed} ({cfg.backend})",
+        speed_only=(*(f"physics.{name}" for name in SPEED_ONLY_PHYSICS),
+                    "experiment_config.speed_overrides"),
         on_record=_video_hook(out) if cfg.video else None,
     )
 
@@ -155,15 +167,18 @@ AFTER_THE_CHANGE = {"experiment_config": {"case", "new_goal", "new_orbit", "vide
                     "arm_after": None, "model_after": None, "versions": None}
 
 
-def differs_before_change(a: dict, b: dict) -> list[str]:
-    """The entries of two runs' ``config.json`` that differ, but for what the change is
-    (empty: the same seed, schedule and configuration; ``generations_after`` counts too,
-    though it changes nothing before the change: the two runs are then one experiment's)."""
+def differs_before_change(a: dict, b: dict, *, speed_only: tuple[str, ...] = ()) -> list[str]:
+    """The entries of two runs' ``config.json`` that differ, but for what the change is and
+    the ``speed_only`` settings (``"section.field"``; empty: the same seed, schedule and
+    configuration; ``generations_after`` counts too, though it changes nothing before the
+    change: the two runs are then one experiment's)."""
     out = []
     for key in sorted(set(a) | set(b)):
         ignore = AFTER_THE_CHANGE.get(key, set())
         if ignore is None:
             continue
+        ignore = set(ignore) | {p.partition(".")[2] for p in speed_only
+                                if p.partition(".")[0] == key}
         va, vb = a.get(key), b.get(key)
         if isinstance(va, dict) and isinstance(vb, dict):
             out += [f"{key}.{k}" for k in sorted(set(va) | set(vb))
@@ -182,7 +197,7 @@ def adopt_before_change(run: Run, cfg: ArmExperimentConfig, source: Path) -> Non
     except Exception as err:
         raise ValueError(f"--from {source}: no readable config.json there ({err})") from None
     ours = json.loads(json.dumps(run.record))  # as config.json holds it
-    differ = differs_before_change(ours, theirs)
+    differ = differs_before_change(ours, theirs, speed_only=run.speed_only)
     if differ:
         raise ValueError(f"--from {source} is not this run before the change: "
                          f"{', '.join(differ[:4])} differ")
@@ -275,14 +290,16 @@ def config_from_args(args: argparse.Namespace) -> ArmExperimentConfig:
     if value is not None:
         raise ValueError(f"{flag} changes the {flag[6:]}, which --case {args.case} keeps: "
                          f"use --case {flag[6:]}, or drop {flag}")
+    speed, others = split_speed_overrides(args.override, SPEED_ONLY_PHYSICS)
+    preset = apply_overrides(PRESETS, args.preset, others)
+    speed_settings(speed, PRESETS[preset], SPEED_ONLY_PHYSICS)  # checked; build_run applies
     return ArmExperimentConfig(
         case=args.case, seed=args.seed, backend=args.backend,
         generations_before=args.generations_before, generations_after=args.generations_after,
         trials=args.trials, new_goal=args.new_goal or DEFAULT_NEW_GOAL,
         new_orbit=args.new_orbit or DEFAULT_NEW_ORBIT,
-        preset=apply_overrides(PRESETS, args.preset, args.override),
-        minimal_model=args.minimal_model, servo_profile=args.servo_profile,
-        shadow=args.shadow, video=args.video)
+        preset=preset, minimal_model=args.minimal_model, servo_profile=args.servo_profile,
+        shadow=args.shadow, video=args.video, speed_overrides=speed)
 
 
 def main(argv: list[str] | None = None, *, stop_after: int | None = None) -> int:

@@ -16,7 +16,7 @@ import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 from qdsega.cli import (
     OneLineParser,
@@ -30,8 +30,10 @@ from qdsega.cli import (
     run_and_report,
     run_record,
     seed_int,
+    speed_settings,
+    split_speed_overrides,
 )
-from qdsega.config import parse_override, pick_minimal_model
+from qdsega.config import pick_minimal_model
 from qdsega.rundir import RunDirError
 from qdsega.runner import Run
 from qdsega.tasks.legged.config import (
@@ -94,7 +96,8 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
                          "--backend physics")
     physics = None
     if cfg.backend == "physics":
-        physics = dataclasses.replace(preset.physics, **speed_settings(cfg.speed_overrides))
+        physics = dataclasses.replace(
+            preset.physics, **speed_settings(cfg.speed_overrides, preset, SPEED_ONLY_PHYSICS))
 
         def make(legs):
             return LeggedTask.physics(legged, legs, physics,
@@ -206,39 +209,16 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def speed_settings(overrides: tuple[str, ...]) -> dict[str, Any]:
-    """``{field: value}`` of speed-only ``physics.FIELD=VALUE`` overrides.
-
-    Raises:
-        ValueError: one is not of a speed-only physics setting, or not a value of it.
-    """
-    out = {}
-    for text in overrides:
-        section, name, value = parse_override(text, PRESETS[DEFAULT_PRESET])
-        if section != "physics" or name not in SPEED_ONLY_PHYSICS:
-            raise ValueError(f"{text!r} is not of a speed-only physics setting "
-                             f"({', '.join(SPEED_ONLY_PHYSICS)})")
-        out[name] = value
-    return out
-
-
-def is_speed_override(text: str) -> bool:
-    """Whether ``--override`` ``text`` names a speed-only physics setting."""
-    name = text.partition("=")[0]
-    return name in {f"physics.{f}" for f in SPEED_ONLY_PHYSICS}
-
-
 def config_from_args(args: argparse.Namespace) -> LeggedExperimentConfig:
     """The run's configuration: overrides of speed-only physics settings apart, the others
     naming a variant of the preset; raises ValueError on a bad override."""
-    speed = tuple(o for o in args.override if is_speed_override(o))
-    speed_settings(speed)  # checked here, applied by build_run
+    speed, others = split_speed_overrides(args.override, SPEED_ONLY_PHYSICS)
+    preset = apply_overrides(PRESETS, args.preset, others)
+    speed_settings(speed, PRESETS[preset], SPEED_ONLY_PHYSICS)  # checked; build_run applies
     return LeggedExperimentConfig(
         seed=args.seed, backend=args.backend, generations_before=args.generations_before,
         generations_after=args.generations_after, trials=args.trials,
-        broken_legs=args.broken_legs,
-        preset=apply_overrides(PRESETS, args.preset,
-                               [o for o in args.override if not is_speed_override(o)]),
+        broken_legs=args.broken_legs, preset=preset,
         minimal_model=args.minimal_model, video=args.video, speed_overrides=speed)
 
 

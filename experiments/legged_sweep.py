@@ -129,7 +129,8 @@ def _run(job: tuple) -> Path:
     if plant:
         run.planted = planted_genes(plant)
     if (path / SUMMARY).exists():  # finished: kept, if it is a run of these settings
-        if config_digest(read_json(path / CONFIG)) != config_digest(run.record):
+        if config_digest(read_json(path / CONFIG), ignore=run.speed_only) != config_digest(
+                run.record, ignore=run.speed_only):
             raise ValueError(f"{path} holds a finished run of other settings; choose another "
                              "--out")
         return path

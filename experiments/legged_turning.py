@@ -35,15 +35,16 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 import time
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from experiments.legged_physics_table import markdown
-from qdsega.cli import OneLineParser, bounded_int, fail
+from qdsega.cli import OneLineParser, bounded_int, fail, seed_int
 from qdsega.config import QDSEGAConfig, from_record
 from qdsega.io import read_csv, read_json, write_csv
 from qdsega.layered import Outcome
@@ -54,7 +55,7 @@ from qdsega.tasks.legged import physics_ceiling
 from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.physics import LeggedPhysics
 from qdsega.tasks.legged.reference import continuous_run
-from qdsega.tasks.legged.task import LeggedTask, wrapped_deg
+from qdsega.tasks.legged.task import LeggedTask, legged_params, wrapped_deg
 
 PROG = "python -m experiments.legged_turning"
 STRAIGHT_DEG = 10.0  # issue 12: |heading| <= 10 deg after the trial
@@ -72,10 +73,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--turn-weight", type=float, default=None, metavar="W",
                    help="the same with this weight of a turn term, - W |turn| [rad] a step "
                         "(a variant; the run's own by default, 0 in the paper)")
+    # K <= 1000: 1000 generations of 10000 trials are hours even on cached steps
     p.add_argument("--relearn", type=bounded_int(0, 1000), default=0, metavar="K",
                    help="also relearn K generations' trials on the actions under that reward "
                         "(module docstring; default 0: not)")
-    p.add_argument("--seed", type=int, default=0, help="the relearning's random numbers")
+    p.add_argument("--seed", type=seed_int, default=0,
+                   help="the relearning's random numbers")
     p.add_argument("--temperature", type=float, default=None, metavar="T",
                    help="relearn with this Boltzmann temperature (default: the run's)")
     p.add_argument("--fresh", action="store_true",
@@ -110,18 +113,21 @@ def state_centres(config: LeggedConfig) -> np.ndarray:
     return np.append(0.5 * (angles[:-1] + angles[1:]), np.pi)
 
 
+def heading_state_of(config: LeggedConfig, bearings: np.ndarray) -> np.ndarray:
+    """The heading state of each light bearing [rad] under ``config``, by the rule of
+    ``task.observe_bearing`` (a bearing on a boundary belongs to the state above it)."""
+    bins = legged_params(config).heading_bins
+    bearings = np.asarray(bearings, dtype=float)
+    if config.heading_states == "centred":
+        return np.searchsorted(bins, bearings, side="right")
+    inside = (bearings >= bins[0]) & (bearings < bins[-1])
+    return np.where(inside, np.searchsorted(bins, bearings, side="right") - 1, len(bins) - 1)
+
+
 def carry_heading_states(q: np.ndarray, old: LeggedConfig, new: LeggedConfig) -> np.ndarray:
     """``q`` ``(n_states, old.n_exterior, n_actions)`` as a table over ``new``'s heading
     states: each new state's rows are the old state its centre lies in."""
-    from qdsega.tasks.legged.task import legged_params, observe_bearing
-
-    class _Data(NamedTuple):
-        params: Any
-
-    data = _Data(legged_params(old))
-    # observe_bearing reads the light's bearing of a body at the origin turned by -b as b
-    old_of = [observe_bearing(data, np.array([0.0, 0.0, -b])) for b in state_centres(new)]
-    return np.ascontiguousarray(q[:, old_of, :])
+    return np.ascontiguousarray(q[:, heading_state_of(old, state_centres(new)), :])
 
 
 def run_row(run: Path, generation: int, *, lateral_weight: float | None = None,
@@ -230,8 +236,31 @@ def relearned_actions(task: LeggedTask, subset: Any, q: np.ndarray, qd: QDSEGACo
             "walked": walked}
 
 
+def check_options(args: argparse.Namespace) -> None:
+    """Refuses (ValueError) weights and temperatures that are not numbers the reward and the
+    learning take, and relearning options without ``--relearn``."""
+    for flag, value, low in (("--lateral-weight", args.lateral_weight, 0.0),
+                             ("--turn-weight", args.turn_weight, 0.0)):
+        if value is not None and not (math.isfinite(value) and value >= low):
+            raise ValueError(f"{flag} must be a finite number >= 0, got {value}")
+    if args.temperature is not None and not (math.isfinite(args.temperature)
+                                             and args.temperature > 0.0):
+        raise ValueError(f"--temperature must be a finite number > 0, got {args.temperature}")
+    if not args.relearn:
+        given = [flag for flag, on in (("--fresh", args.fresh),
+                                       ("--temperature", args.temperature is not None),
+                                       ("--heading-angles", args.heading_angles is not None),
+                                       ("--seed", args.seed != 0)) if on]
+        if given:
+            raise ValueError(f"{given[0]} sets the relearning: it needs --relearn K")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    try:
+        check_options(args)
+    except ValueError as err:
+        fail(str(err), PROG)
     if args.out is not None and not args.out.parent.is_dir():
         fail(f"--out {args.out}: no such directory {args.out.parent}", PROG)
     rows = []

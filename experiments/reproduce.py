@@ -134,8 +134,10 @@ class SweepRun:
             mine, other = getattr(args, key, None), theirs["experiment_config"].get(key)
             if key in theirs["experiment_config"] and hasattr(args, key) and mine != other:
                 return f"{key} {other} (this sweep: {mine})"
-        ours = module.build_run(module.config_from_args(args), path).record
-        if config_digest(theirs) == config_digest(ours):
+        run = module.build_run(module.config_from_args(args), path)
+        ours = run.record
+        if config_digest(theirs, ignore=run.speed_only) == config_digest(
+                ours, ignore=run.speed_only):
             return ""
         ours = json.loads(json.dumps(ours))  # as config.json holds it: lists, not tuples
         changed = sorted(k for k in set(ours) | set(theirs)

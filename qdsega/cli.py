@@ -158,6 +158,36 @@ def apply_overrides(presets: dict[str, Any], name: str, overrides: list[str]) ->
     return variant.name
 
 
+def split_speed_overrides(overrides: list[str], speed_only: tuple[str, ...]
+                          ) -> tuple[tuple[str, ...], list[str]]:
+    """``--override`` texts parted into those of speed-only physics settings (fields of the
+    ``physics`` section named in ``speed_only``: they change how fast a run goes and nothing
+    it computes, so they name no variant and a run resumes under others) and the rest."""
+    names = {f"physics.{f}" for f in speed_only}
+    speed = tuple(o for o in overrides if o.partition("=")[0] in names)
+    return speed, [o for o in overrides if o not in speed]
+
+
+def speed_settings(overrides: tuple[str, ...], preset: Any, speed_only: tuple[str, ...]
+                   ) -> dict[str, Any]:
+    """``{field: value}`` of speed-only ``physics.FIELD=VALUE`` overrides, parsed as the
+    fields of ``preset``'s physics section.
+
+    Raises:
+        ValueError: one is not of a setting in ``speed_only``, or not a value of it.
+    """
+    from qdsega.config import parse_override
+
+    out = {}
+    for text in overrides:
+        section, name, value = parse_override(text, preset)
+        if section != "physics" or name not in speed_only:
+            raise ValueError(f"{text!r} is not of a speed-only physics setting "
+                             f"({', '.join(speed_only)})")
+        out[name] = value
+    return out
+
+
 def check_physics_section(preset: Any, backend: str) -> None:
     """A preset's ``physics`` section (``--override physics.FIELD=VALUE``) sets the MuJoCo
     backend: changed on another backend, it would change nothing.

@@ -104,6 +104,46 @@ def test_an_orbit_run_from_a_goal_run_is_the_orbit_run(tmp_path, preset):
     assert metrics_without_wall(tmp_path / "from2") == metrics_without_wall(tmp_path / "hand")
 
 
+def test_from_takes_a_source_begun_before_speed_overrides_were_recorded(tmp_path):
+    # a run's record lacks experiment_config.speed_overrides where it was begun before the
+    # field existed (its checkpoints name that record): a speed-only setting, so it is the
+    # same run before the change
+    from qdsega.io import write_json, write_npz
+    from qdsega.rundir import config_digest
+
+    run(tmp_path / "goal")
+    record = read_json(tmp_path / "goal" / "config.json")
+    del record["experiment_config"]["speed_overrides"]
+    write_json(tmp_path / "goal" / "config.json", record)
+    for name in ("checkpoint.npz", "checkpoint-gen003.npz"):
+        arrays = read_npz(tmp_path / "goal" / name)
+        arrays["config_digest"] = np.array(config_digest(record))
+        write_npz(tmp_path / "goal" / name, arrays)
+    orbit = ["--case", "orbit", "--seed", "3", *SMALL]
+    assert exp.main([*orbit, "--out", str(tmp_path / "from"), "--from",
+                     str(tmp_path / "goal")]) == 0
+
+
+def test_a_speed_only_override_names_no_variant_and_needs_physics(tmp_path, capsys):
+    from qdsega.tasks.arm.config import SPEED_ONLY_PHYSICS
+
+    args = exp.parser().parse_args(["--case", "goal", "--out", str(tmp_path / "p"),
+                                    "--override", "physics.prefetch=3",
+                                    "--override", "ga.elite=2"])
+    cfg = exp.config_from_args(args)
+    assert cfg.preset == "paper+ga.elite=2" and cfg.speed_overrides == ("physics.prefetch=3",)
+    run_ = exp.build_run(cfg, tmp_path / "p")
+    assert run_.task_for(1).backend.config.prefetch == 3
+    assert run_.speed_only == (*(f"physics.{k}" for k in SPEED_ONLY_PHYSICS),
+                               "experiment_config.speed_overrides")
+    with pytest.raises(SystemExit) as err:
+        exp.main(["--case", "goal", *SMALL, "--out", str(tmp_path / "m"),
+                  "--override", "physics.nthread=1"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert err.value.code == 2 and len(lines) == 1 and "--backend physics" in lines[0]
+    assert not (tmp_path / "m").exists()
+
+
 def test_from_refuses_another_run_before_the_change(tmp_path, capsys):
     run(tmp_path / "goal")
     early = tmp_path / "early"

@@ -52,8 +52,14 @@ def test_physics_resume_equals_uninterrupted(tmp_path):
             "--generations-after", "1", "--backend", "physics", "--preset", "selective",
             "--quiet"]
     exp.main([*args, "--out", str(tmp_path / "whole")])
-    exp.main([*args, "--out", str(tmp_path / "killed")], stop_after=1)
-    exp.main([*args, "--out", str(tmp_path / "killed"), "--resume"])
+    # begun under other speed-only settings, resumed under the preset's: they name no
+    # variant, so the resumed run is the same run
+    speed = ["--override", "physics.nthread=1", "--override", "physics.prefetch=3",
+             "--override", "physics.check_every_steps=10"]
+    exp.main([*args, *speed, "--out", str(tmp_path / "killed")], stop_after=1)
+    begun = read_json(tmp_path / "killed" / "config.json")
+    assert begun["physics"]["prefetch"] == 3 and begun["preset"]["name"] == "selective"
+    assert exp.main([*args, "--out", str(tmp_path / "killed"), "--resume"]) == 0
 
     def rows(name):
         return [{k: v for k, v in r.items() if k != "wall_s"}

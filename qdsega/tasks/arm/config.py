@@ -85,6 +85,13 @@ class ArmConfig:
         return self.obstacle_direction * 2.0 * math.pi / self.obstacle_period_s
 
 
+#: fields of ``ArmPhysicsConfig`` that change how fast a run goes and nothing it computes
+#: (each tested: threads and the check interval leave a move the same, the prefetch only
+#: simulates moves earlier, keep_only_subset drops moves that are simulated again exactly):
+#: a run resumes under other values of them (``Run.speed_only``)
+SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "prefetch", "keep_only_subset")
+
+
 @dataclass(frozen=True)
 class ArmPhysicsConfig:
     """The lower agents' rule and the transition cache."""

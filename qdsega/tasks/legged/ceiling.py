@@ -105,15 +105,15 @@ def best_distance_per_step(task: LeggedTask, subset: ClosedSubset, n_steps: int)
 
 
 @njit(cache=True)
-def _optimal_policy(du, turn, falls, next_state, c_theta, k_max, gamma, reward_scale,
+def _optimal_policy(du, turn, falls, next_state, step, k_max, gamma, reward_scale,
                     lateral_weight, turn_weight, tumble_penalty, tol):
     """Value iteration of the discounted return of (17) over (leg state, heading k),
     ``|k| <= k_max`` (clipped beyond); returns the optimal value and the greedy action of
-    every (state, k)."""
+    every (state, k); ``step`` is the turn [rad] of one unit of ``turn``."""
     n_s, n_a = du.shape
     width = 2 * k_max + 1
-    cos_k = np.cos((np.arange(width) - k_max) * c_theta)
-    sin_k = np.abs(np.sin((np.arange(width) - k_max) * c_theta))
+    cos_k = np.cos((np.arange(width) - k_max) * step)
+    sin_k = np.abs(np.sin((np.arange(width) - k_max) * step))
     value = np.zeros((n_s, width))
     policy = np.zeros((n_s, width), dtype=np.int64)
     while True:
@@ -129,7 +129,7 @@ def _optimal_policy(du, turn, falls, next_state, c_theta, k_max, gamma, reward_s
                         k2 = min(max(ki + turn[s, a], 0), width - 1)
                         g = (reward_scale * du[s, a] * cos_k[ki]
                              - lateral_weight * abs(du[s, a]) * sin_k[ki]
-                             - turn_weight * abs(turn[s, a]) * c_theta
+                             - turn_weight * abs(turn[s, a]) * step
                              + gamma * value[next_state[a], k2])
                     if g > best:
                         best = g

@@ -113,7 +113,9 @@ def discounted_return(track: np.ndarray, params: LeggedParams, gamma: float) -> 
     track = np.asarray(track, dtype=float)
     if params.turn_weight != 0.0 and track.shape[1] < 3:
         raise ValueError("a reward with a turn term needs the track's headings (column 2)")
-    turns = np.diff(track[:, 2]) if track.shape[1] >= 3 else np.zeros(len(track) - 1)
+    turns = np.zeros(len(track) - 1)
+    if track.shape[1] >= 3:  # headings may be wrapped to [-pi, pi): a step's turn is not
+        turns = (np.diff(track[:, 2]) + np.pi) % (2.0 * np.pi) - np.pi
     rewards = [step_reward(params, a[0], a[1], b[0], b[1], t)
                for a, b, t in zip(track[:-1], track[1:], turns, strict=True)]
     return float(sum(gamma ** t * r for t, r in enumerate(rewards)))

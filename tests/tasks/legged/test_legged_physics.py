@@ -537,6 +537,10 @@ def test_step_kernel_composes_body_frame_steps_and_pays_reward_17() -> None:
     d1 = math.hypot(CONFIG.light_distance - 0.98, 2.1)
     assert r == pytest.approx(CONFIG.reward_scale * (d0 - d1) - 0.1)
     assert code == int(Outcome.CONTINUE) and why == int(LowerAgentReason.REACHED)
+    # the turn term's variant charges the cached step's turn (0.1 rad) x its weight
+    turning = data._replace(params=legged_params(dataclasses.replace(CONFIG, turn_weight=30.0)))
+    r_turn, _, _, _ = _phys_step(turning, 0, 0, 0, np.array([1.0, 2.0, math.pi / 2]), rng)
+    assert r_turn == pytest.approx(r - 30.0 * 0.1, abs=1e-12)
     r, code, _, _ = _phys_step(data, 0, 1, 0, env.copy(), rng)
     assert (r, code) == (CONFIG.tumble_penalty, int(Outcome.PENALTY))
     r, code, _, why = _phys_step(data, 0, 2, 0, env.copy(), rng)
@@ -664,7 +668,10 @@ def test_experiment_runs_on_physics_and_resumes_exactly(tmp_path, intact, broken
     variant = legged_turning.run_row(full, 3, turn_weight=100.0, relearn=1, seed=5)
     assert variant["relearned_generations"] == 1 and variant["optimal17_turn_weight"] == 100.0
     assert variant["relearned_cached_steps"] <= 30 and math.isfinite(variant["relearned_ratio"])
-    assert variant == legged_turning.run_row(full, 3, turn_weight=100.0, relearn=1, seed=5)
+    again = legged_turning.run_row(full, 3, turn_weight=100.0, relearn=1, seed=5)
+    assert variant.keys() == again.keys()
+    for key, value in variant.items():  # NaN where a trial does not exist
+        assert value == again[key] or (value != value and again[key] != again[key]), key
     assert variant["relearned_from"] == "recorded table"
     fresh = legged_turning.run_row(full, 3, relearn=1, fresh=True, temperature=3.0,
                                    heading_angles=(-45.0, -15.0, -5.0, 5.0, 15.0, 45.0))
