@@ -22,7 +22,7 @@ from qdsega.cli import (
     OneLineParser,
     add_override_argument,
     add_schedule_arguments,
-    apply_overrides,
+    apply_overrides_apart_speed,
     check_physics_section,
     fail,
     float_tuple,
@@ -31,8 +31,8 @@ from qdsega.cli import (
     run_and_report,
     run_record,
     seed_int,
+    speed_only_paths,
     speed_settings,
-    split_speed_overrides,
 )
 from qdsega.config import pick_minimal_model
 from qdsega.rundir import RunDirError
@@ -108,10 +108,7 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
     if cfg.shadow and cfg.backend != "physics":
         raise ValueError("--shadow runs the minimal model beside physics: it needs --backend "
                          "physics")
-    check_physics_section(preset, cfg.backend)
-    if cfg.speed_overrides and cfg.backend != "physics":
-        raise ValueError("the physics section sets the MuJoCo backend: overrides of it need "
-                         "--backend physics")
+    check_physics_section(preset, cfg.backend, cfg.speed_overrides)
     physics = None
     if cfg.backend == "physics":
         from qdsega.tasks.arm.physics import transition_cache
@@ -155,8 +152,7 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         seed=cfg.seed, record_at={cfg.generations_before, cfg.n_generations},
         keep_state_at={cfg.generations_before}, shadow_for=shadow_for,
         label=f"arm {cfg.case} seed {cfg.seed} ({cfg.backend})",
-        speed_only=(*(f"physics.{name}" for name in SPEED_ONLY_PHYSICS),
-                    "experiment_config.speed_overrides"),
+        speed_only=speed_only_paths(SPEED_ONLY_PHYSICS),
         on_record=_video_hook(out) if cfg.video else None,
     )
 
@@ -290,9 +286,8 @@ def config_from_args(args: argparse.Namespace) -> ArmExperimentConfig:
     if value is not None:
         raise ValueError(f"{flag} changes the {flag[6:]}, which --case {args.case} keeps: "
                          f"use --case {flag[6:]}, or drop {flag}")
-    speed, others = split_speed_overrides(args.override, SPEED_ONLY_PHYSICS)
-    preset = apply_overrides(PRESETS, args.preset, others)
-    speed_settings(speed, PRESETS[preset], SPEED_ONLY_PHYSICS)  # checked; build_run applies
+    preset, speed = apply_overrides_apart_speed(PRESETS, args.preset, args.override,
+                                                SPEED_ONLY_PHYSICS)
     return ArmExperimentConfig(
         case=args.case, seed=args.seed, backend=args.backend,
         generations_before=args.generations_before, generations_after=args.generations_after,

@@ -22,7 +22,7 @@ from qdsega.cli import (
     OneLineParser,
     add_override_argument,
     add_schedule_arguments,
-    apply_overrides,
+    apply_overrides_apart_speed,
     check_physics_section,
     fail,
     out_dir,
@@ -30,8 +30,8 @@ from qdsega.cli import (
     run_and_report,
     run_record,
     seed_int,
+    speed_only_paths,
     speed_settings,
-    split_speed_overrides,
 )
 from qdsega.config import pick_minimal_model
 from qdsega.rundir import RunDirError
@@ -90,10 +90,7 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
     minimal_model = pick_minimal_model(MINIMAL_MODELS, cfg.minimal_model, backend=cfg.backend)
     legged = minimal_model.apply(preset.legged)
     check_can_stand(legged, cfg.broken_legs)  # a side without a leg, or no standing stance
-    check_physics_section(preset, cfg.backend)
-    if cfg.speed_overrides and cfg.backend != "physics":
-        raise ValueError("the physics section sets the MuJoCo backend: overrides of it need "
-                         "--backend physics")
+    check_physics_section(preset, cfg.backend, cfg.speed_overrides)
     physics = None
     if cfg.backend == "physics":
         physics = dataclasses.replace(
@@ -118,8 +115,7 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
         n_generations=cfg.n_generations, out=out, record=record, qdsega=qd, ga=preset.ga,
         seed=cfg.seed, record_at=cfg.recorded_generations(),
         label=f"legged seed {cfg.seed} ({cfg.backend})",
-        speed_only=(*(f"physics.{name}" for name in SPEED_ONLY_PHYSICS),
-                    "experiment_config.speed_overrides"),
+        speed_only=speed_only_paths(SPEED_ONLY_PHYSICS),
         on_record=_video_hook(out, {cfg.generations_before, cfg.n_generations})
         if cfg.video else None,
     )
@@ -212,9 +208,8 @@ def parser() -> argparse.ArgumentParser:
 def config_from_args(args: argparse.Namespace) -> LeggedExperimentConfig:
     """The run's configuration: overrides of speed-only physics settings apart, the others
     naming a variant of the preset; raises ValueError on a bad override."""
-    speed, others = split_speed_overrides(args.override, SPEED_ONLY_PHYSICS)
-    preset = apply_overrides(PRESETS, args.preset, others)
-    speed_settings(speed, PRESETS[preset], SPEED_ONLY_PHYSICS)  # checked; build_run applies
+    preset, speed = apply_overrides_apart_speed(PRESETS, args.preset, args.override,
+                                                SPEED_ONLY_PHYSICS)
     return LeggedExperimentConfig(
         seed=args.seed, backend=args.backend, generations_before=args.generations_before,
         generations_after=args.generations_after, trials=args.trials,

@@ -47,7 +47,7 @@ from qdsega.cli import (
     trials_int,
 )
 from qdsega.io import read_csv, read_json, write_csv
-from qdsega.rundir import CONFIG, SUMMARY, RunDirError, check_writable, config_digest
+from qdsega.rundir import CONFIG, SUMMARY, RunDirError, check_writable, same_configuration
 from qdsega.stats import bootstrap_interval, wilson_interval
 from qdsega.tasks.legged.config import PRESETS
 from qdsega.tasks.legged.task import drive_balance, legs_2_and_8_drives
@@ -129,8 +129,8 @@ def _run(job: tuple) -> Path:
     if plant:
         run.planted = planted_genes(plant)
     if (path / SUMMARY).exists():  # finished: kept, if it is a run of these settings
-        if config_digest(read_json(path / CONFIG), ignore=run.speed_only) != config_digest(
-                run.record, ignore=run.speed_only):
+        if not same_configuration(read_json(path / CONFIG), run.record,
+                                  speed_only=run.speed_only):
             raise ValueError(f"{path} holds a finished run of other settings; choose another "
                              "--out")
         return path

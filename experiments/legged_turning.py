@@ -200,11 +200,9 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None,
             qd = dataclasses.replace(qd, temperature=temperature)
         if fresh:
             q = np.full((subset.n_states, variant.n_exterior, subset.n_actions), qd.q_init)
-        relearned = relearned_actions(
+        trials["relearned"] = relearned_actions(
             LeggedTask(variant, broken, physics, evaluation_steps=n), subset, q, qd, relearn,
             np.random.default_rng(seed))
-        trials["relearned"] = {"actions": relearned["actions"],
-                               "x": relearned["x"], "walked": relearned["walked"]}
         out["relearned_generations"] = relearn
         out["relearned_from"] = "new table" if fresh else "recorded table"
         out["relearned_temperature"] = qd.temperature
@@ -239,9 +237,9 @@ def relearned_actions(task: LeggedTask, subset: Any, q: np.ndarray, qd: QDSEGACo
 def check_options(args: argparse.Namespace) -> None:
     """Refuses (ValueError) weights and temperatures that are not numbers the reward and the
     learning take, and relearning options without ``--relearn``."""
-    for flag, value, low in (("--lateral-weight", args.lateral_weight, 0.0),
-                             ("--turn-weight", args.turn_weight, 0.0)):
-        if value is not None and not (math.isfinite(value) and value >= low):
+    for flag, value in (("--lateral-weight", args.lateral_weight),
+                        ("--turn-weight", args.turn_weight)):
+        if value is not None and not (math.isfinite(value) and value >= 0.0):
             raise ValueError(f"{flag} must be a finite number >= 0, got {value}")
     if args.temperature is not None and not (math.isfinite(args.temperature)
                                              and args.temperature > 0.0):

@@ -49,7 +49,7 @@ from qdsega.rundir import (
     CONFIG,
     RunDirError,
     check_writable,
-    config_digest,
+    same_configuration,
 )
 from qdsega.tasks.arm.config import PRESETS as ARM_PRESETS
 from qdsega.tasks.legged.config import PRESETS as LEGGED_PRESETS
@@ -136,8 +136,7 @@ class SweepRun:
                 return f"{key} {other} (this sweep: {mine})"
         run = module.build_run(module.config_from_args(args), path)
         ours = run.record
-        if config_digest(theirs, ignore=run.speed_only) == config_digest(
-                ours, ignore=run.speed_only):
+        if same_configuration(theirs, ours, speed_only=run.speed_only):
             return ""
         ours = json.loads(json.dumps(ours))  # as config.json holds it: lists, not tuples
         changed = sorted(k for k in set(ours) | set(theirs)

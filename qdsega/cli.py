@@ -158,14 +158,29 @@ def apply_overrides(presets: dict[str, Any], name: str, overrides: list[str]) ->
     return variant.name
 
 
-def split_speed_overrides(overrides: list[str], speed_only: tuple[str, ...]
-                          ) -> tuple[tuple[str, ...], list[str]]:
-    """``--override`` texts parted into those of speed-only physics settings (fields of the
-    ``physics`` section named in ``speed_only``: they change how fast a run goes and nothing
-    it computes, so they name no variant and a run resumes under others) and the rest."""
+def apply_overrides_apart_speed(presets: dict[str, Any], name: str, overrides: list[str],
+                                speed_only: tuple[str, ...]) -> tuple[str, tuple[str, ...]]:
+    """``apply_overrides`` of all but the ``--override`` texts of speed-only physics settings
+    (fields of the ``physics`` section named in ``speed_only``: they change how fast a run
+    goes and nothing it computes, so they name no variant and a run resumes under others);
+    returns the variant's name and those texts, checked (``speed_settings``) for
+    ``build_run`` to apply.
+
+    Raises:
+        ValueError: as ``apply_overrides``, or a speed-only value the physics refuses to parse.
+    """
     names = {f"physics.{f}" for f in speed_only}
     speed = tuple(o for o in overrides if o.partition("=")[0] in names)
-    return speed, [o for o in overrides if o not in speed]
+    variant = apply_overrides(presets, name, [o for o in overrides if o not in speed])
+    speed_settings(speed, presets[variant], speed_only)
+    return variant, speed
+
+
+def speed_only_paths(speed_only: tuple[str, ...]) -> tuple[str, ...]:
+    """``Run.speed_only`` of an experiment whose physics has the speed-only fields
+    ``speed_only``: those fields, and the record of their overrides
+    (``experiment_config.speed_overrides``)."""
+    return (*(f"physics.{name}" for name in speed_only), "experiment_config.speed_overrides")
 
 
 def speed_settings(overrides: tuple[str, ...], preset: Any, speed_only: tuple[str, ...]
@@ -188,14 +203,18 @@ def speed_settings(overrides: tuple[str, ...], preset: Any, speed_only: tuple[st
     return out
 
 
-def check_physics_section(preset: Any, backend: str) -> None:
-    """A preset's ``physics`` section (``--override physics.FIELD=VALUE``) sets the MuJoCo
-    backend: changed on another backend, it would change nothing.
+def check_physics_section(preset: Any, backend: str, speed_overrides: tuple[str, ...] = ()
+                          ) -> None:
+    """A preset's ``physics`` section (``--override physics.FIELD=VALUE``, speed-only ones
+    in ``speed_overrides`` included) sets the MuJoCo backend: changed on another backend,
+    it would change nothing.
 
     Raises:
-        ValueError: the section differs from its defaults and ``backend`` is not physics.
+        ValueError: the section differs from its defaults, or there are speed overrides,
+            and ``backend`` is not physics.
     """
-    if backend != "physics" and preset.physics != type(preset.physics)():
+    if backend != "physics" and (speed_overrides
+                                 or preset.physics != type(preset.physics)()):
         raise ValueError("the physics section sets the MuJoCo backend: overrides of it need "
                          "--backend physics")
 

@@ -43,6 +43,13 @@ def config_digest(record: dict[str, Any], *, ignore: Sequence[str] = ()) -> str:
     return hashlib.sha256(json.dumps(core, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def same_configuration(a: dict[str, Any], b: dict[str, Any], *,
+                       speed_only: Sequence[str] = ()) -> bool:
+    """Whether two ``config.json`` records are of one run's configuration: the same digest
+    but for the ``speed_only`` settings (present or not)."""
+    return config_digest(a, ignore=speed_only) == config_digest(b, ignore=speed_only)
+
+
 def why(err: BaseException) -> str:
     """``BadZipFile: File is not a zip file``: an exception in a few words, one line."""
     text = str(err).strip().splitlines()
@@ -84,11 +91,12 @@ def check_out_dir(out: Path, record: dict[str, Any], resume: bool, *,
             raise RunDirError(f"--out {out} holds an unfinished run; add --resume to continue "
                               "it")
         try:
-            digest = config_digest(read_json(out / CONFIG), ignore=speed_only)
+            theirs = read_json(out / CONFIG)
+            same = same_configuration(theirs, record, speed_only=speed_only)
         except Exception as err:  # whatever is wrong, the file is unusable
             raise RunDirError(f"{out / CONFIG} is damaged ({why(err)}): the run cannot be "
                               "resumed; choose a new --out") from None
-        if digest != config_digest(record, ignore=speed_only):
+        if not same:
             raise RunDirError(f"--out {out} holds a run of another configuration; cannot "
                               "resume")
     check_writable(out)

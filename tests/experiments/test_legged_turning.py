@@ -25,11 +25,13 @@ def test_finer_heading_states_take_the_rows_of_the_states_their_centres_lie_in()
     # the same states give the same table back
     assert np.array_equal(exp.carry_heading_states(q, old, old), q)
 
+
 def test_outside_states_are_represented_inside_themselves():
     centres = exp.state_centres(LeggedConfig())  # [-45, -15), [-15, 15), [15, 45), beyond
     assert np.degrees(centres) == pytest.approx([-30.0, 0.0, 30.0, 180.0])
     q = np.arange(4, dtype=float)[None, :, None] * np.ones((1, 4, 1))
     assert np.array_equal(exp.carry_heading_states(q, LeggedConfig(), LeggedConfig()), q)
+
 
 @pytest.mark.parametrize("text", ["5,5", "10", "x,1", "15,-15"])
 def test_heading_angles_that_are_not_increasing_are_refused_in_one_line(text, capsys):
@@ -76,4 +78,3 @@ def test_bad_or_idle_options_are_refused_in_one_line(argv, message, capsys):
     assert err.value.code == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and message in lines[0]
-
