@@ -7,7 +7,9 @@ Each (preset, seed) is a run of ``experiments.legged_leg_failure`` (minimal back
 time. Then ``sweep.csv`` (one row a run) and ``sweep.md`` (per preset: the means with a
 95 % bootstrap interval, the seeds that meet issue 13's bar with a Wilson interval) are
 written from the runs' files alone, and ``sweep.png`` (the mean greedy ratio of each preset
-over the generations, with its structure ceiling where diagnosed).
+over the generations, with its structure ceiling where diagnosed). They hold the runs of
+every invocation into the same ``--out``: an earlier one's rows are kept (a run summarised
+again replaces its row).
 
 ``--diagnose N`` adds, every N generations (and at the schedule's marks), the columns that
 tell structure from learning:
@@ -253,9 +255,39 @@ def optimal_policy_columns(path: Path) -> tuple[float, float]:
     return per_step / task.optimal_distance_per_step(), drift
 
 
+def _earlier_rows(out: Path, now: set[tuple[str, int]]) -> list[dict[str, Any]]:
+    """The rows of ``sweep.csv`` that an earlier invocation wrote for runs not summarised
+    now and still finished in ``out``, as written (numbers read back as floats)."""
+    path = out / "sweep.csv"
+    if not path.exists():
+        return []
+    kept = []
+    for row in read_csv(path):
+        preset, seed = row["preset"], int(row["seed"])
+        if (preset, seed) in now or not (run_dir(out, preset, seed) / SUMMARY).exists():
+            continue
+        kept.append({k: _number(v) if k != "preset" else v for k, v in row.items()})
+    return kept
+
+
+def _number(text: str) -> Any:
+    try:
+        return int(text)
+    except ValueError:
+        try:
+            return float(text)
+        except ValueError:
+            return text
+
+
 def summarise(out: Path, presets: list[str], seeds: list[int]) -> str:
-    """Write ``sweep.csv`` and ``sweep.md``; returns the markdown."""
+    """Write ``sweep.csv``, ``sweep.md`` and ``sweep.png`` of these runs and of those an
+    earlier invocation summarised in ``out`` (their rows kept from its ``sweep.csv``, so
+    that a second sweep into one ``--out`` adds to the first's files instead of replacing
+    them); returns the markdown."""
     rows = [summarise_run(run_dir(out, p, s), p, s) for p in presets for s in seeds]
+    rows = _earlier_rows(out, {(p, s) for p in presets for s in seeds}) + rows
+    presets = list(dict.fromkeys(r["preset"] for r in rows))
     keys = list(dict.fromkeys(k for r in rows for k in r))  # diagnosed or not: every column
     rows = [{k: r.get(k, float("nan")) for k in keys} for r in rows]
     write_csv(out / "sweep.csv", rows)
@@ -280,8 +312,9 @@ def summarise(out: Path, presets: list[str], seeds: list[int]) -> str:
     (out / "sweep.md").write_text(text)
     from qdsega import plots
 
-    runs = {p: [read_csv(run_dir(out, p, s) / "metrics.csv") for s in seeds] for p in presets}
-    before = int(read_json(run_dir(out, presets[0], seeds[0]) / CONFIG)
+    runs = {p: [read_csv(run_dir(out, p, r["seed"]) / "metrics.csv") for r in rows
+                if r["preset"] == p] for p in presets}
+    before = int(read_json(run_dir(out, rows[0]["preset"], rows[0]["seed"]) / CONFIG)
                  ["experiment_config"]["generations_before"])
     plots.plot_sweep(runs, out / "sweep.png", change_after=before)
     return text

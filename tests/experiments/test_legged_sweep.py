@@ -128,3 +128,28 @@ def test_a_finished_run_of_other_settings_is_refused_not_reused(tmp_path, capsys
     with pytest.raises(SystemExit):
         legged_sweep.main(["--out", str(out), "--seeds", "0", "--jobs", "1", *other])
     assert "holds a finished run of other settings" in capsys.readouterr().err
+
+
+def test_a_second_sweep_into_one_out_adds_to_the_first_ones_files(tmp_path):
+    """sweep.csv / sweep.md summarise every invocation's runs in --out: a second sweep (or
+    --table) keeps an earlier one's rows as written, a run summarised again replaces its
+    row, and a row whose run is gone is dropped."""
+    out = tmp_path / "o"
+    legged_sweep.main(["--out", str(out), "--seeds", "0", "--jobs", "1", *SMALL])
+    first = _columns(out / "sweep.csv", drop=())
+    legged_sweep.main(["--out", str(out), "--seeds", "0", "--jobs", "1", "--override",
+                       "ga.elite=5", "--tag", "e5", *SMALL])
+    rows = _columns(out / "sweep.csv", drop=())
+    assert [(r["preset"], r["seed"]) for r in rows] == [("selective", "0"),
+                                                         ("selective-e5", "0")]
+    assert {k: v for k, v in rows[0].items() if k in first[0]} == first[0]  # as written
+    table = (out / "sweep.md").read_text()
+    assert "| selective | 1 |" in table and "| selective-e5 | 1 |" in table
+    assert legged_sweep.main(["--out", str(out), "--seeds", "0", "--table", "selective"]) == 0
+    again = _columns(out / "sweep.csv", drop=())
+    assert [(r["preset"], r["seed"]) for r in again] == [("selective-e5", "0"),
+                                                          ("selective", "0")]
+    assert again[1] == first[0]  # summarised from its files again: the same row
+    (out / "selective-e5" / "seed0" / "summary.json").unlink()  # no longer a finished run
+    legged_sweep.main(["--out", str(out), "--seeds", "0", "--table", "selective"])
+    assert [r["preset"] for r in _columns(out / "sweep.csv", drop=())] == ["selective"]
