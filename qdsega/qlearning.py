@@ -244,6 +244,8 @@ def run_trials(
     boltzmann_weights(q, temperature, top, weight)  # q changes only in the loop from here
     cumulative = np.empty(n_actions)
     loop = specialised_loops(kernels).run_trials_loop
+    state = (q, visits, uses, counts, steps, reasons, env, cursor, acc, top, weight)
+    copies = None  # the look-ahead's copy of ``state``, made once and refilled at each stop
     while loop(data, q, visits, uses, counts, steps, reasons, next_state, initial, n_trials,
                max_steps, alpha, gamma, temperature, env, rng, cursor, acc, top, weight,
                cumulative):
@@ -254,14 +256,18 @@ def run_trials(
         if guessed is None:
             data = provide(data, s, a)
             continue
-        state = [copy.deepcopy(x) for x in (q, visits, uses, counts, steps, reasons, env, rng,
-                                             cursor, acc, top, weight)]
-        (q2, visits2, uses2, counts2, steps2, reasons2, env2, rng2, cursor2, acc2, top2,
-         weight2) = state
+        # refilled, not allocated: the arm's Q-table and its weights are 13 MB, and fresh
+        # arrays of that size cost their page faults at every stop
+        if copies is None:
+            copies = tuple(np.empty_like(x) for x in state)
+        for dst, src in zip(copies, state, strict=True):
+            np.copyto(dst, src)
+        q2, visits2, uses2, counts2, steps2, reasons2, env2, cursor2, acc2, top2, weight2 = copies
+        rng2 = copy.deepcopy(rng)
         ahead = []
         if loop(guessed, q2, visits2, uses2, counts2, steps2, reasons2, next_state, initial,
                 n_trials, max_steps, alpha, gamma, temperature, env2, rng2, cursor2, acc2, top2,
-                weight2, np.empty(n_actions)) and (cursor2[2], cursor2[4]) != (s, a):
+                weight2, cumulative) and (cursor2[2], cursor2[4]) != (s, a):
             ahead.append((int(cursor2[2]), int(cursor2[4])))
         data = provide(data, s, a, ahead=ahead) if ahead else provide(data, s, a)
     return LearningStats(float(acc[0]), int(acc[1]), uses, visits, counts, steps, reasons)

@@ -86,10 +86,12 @@ class ArmConfig:
 
 
 #: fields of ``ArmPhysicsConfig`` that change how fast a run goes and nothing it computes
-#: (each tested: threads and the check interval leave a move the same, the prefetch only
-#: simulates moves earlier, keep_only_subset drops moves that are simulated again exactly):
+#: (each tested: threads and the check interval leave a move the same, the prefetch and the
+#: look-ahead only simulate moves earlier, keep_only_subset drops moves that are simulated
+#: again exactly):
 #: a run resumes under other values of them (``Run.speed_only``)
-SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "prefetch", "keep_only_subset")
+SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "prefetch", "keep_only_subset",
+                      "simulate_ahead")
 
 
 @dataclass(frozen=True)
@@ -120,6 +122,12 @@ class ArmPhysicsConfig:
     prefetch: int = choice(
         1, "moves simulated when a trial meets a missing one: it and the state's next missing "
         "moves of the commonest actions (measured: 8 simulated 6x more moves, mostly unused)")
+    simulate_ahead: bool = choice(
+        True, "when the trials stop at a missing move, guess it with the minimal model's move "
+        "(timed as the servos move), run a copy of the loop to its next stop and simulate both "
+        "moves in one batch on the two threads (qlearning.run_trials): the same results "
+        "(tested); a run alone otherwise keeps one core of two busy (80 % of its time is "
+        "batches of one move)")
     servo_profile: Literal["ramp", "tracking"] = choice(
         "ramp", "what the servos are told along a move (qdsega.tasks.arm.servo): 'ramp' = the "
         "stepping motor's angle (they lag <= 3.3 deg and arrive <= 0.17 s late); 'tracking' "

@@ -85,7 +85,9 @@ def move(q0, q1, phase0, prm):
 
 
 @njit(cache=True)
-def _step(data, s, a, s_next, env, rng):
+def stepper_step(data, s, a, s_next, env, rng):
+    """The minimal model's step kernel: any data with the states' ``angles`` and ``params``
+    (the physics backend's guess of a missing move, ``ArmPhysics.guess``, calls it too)."""
     prm = data.params
     code, _, phase, reason = move(data.angles[s], data.angles[s_next], env[0], prm)
     env[0] = phase
@@ -108,7 +110,7 @@ class StepperMotors:
         self.config = config
 
     def step_kernel(self) -> Any:
-        return _step
+        return stepper_step
 
     def data(self, subset: ClosedSubset, params: ArmParams) -> StepperData:
         return StepperData(gene_angles(subset.states, self.config), subset.next_state, params)

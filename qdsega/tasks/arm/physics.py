@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -44,7 +45,7 @@ from qdsega.sim.cache import TransitionCache, state_keys, transition_key
 from qdsega.sim.models import compile_mjcf, load_mjcf, mjcf_digest
 from qdsega.sim.rollout import BatchRollout, Progress, saturated
 from qdsega.subset import ClosedSubset
-from qdsega.tasks.arm.config import ArmConfig, ArmPhysicsConfig
+from qdsega.tasks.arm.config import MINIMAL_MODELS, ArmConfig, ArmPhysicsConfig
 from qdsega.tasks.arm.contact import (
     MET_GOAL,
     MET_NOTHING,
@@ -53,10 +54,12 @@ from qdsega.tasks.arm.contact import (
     joint_positions,
     sweep,
 )
+from qdsega.tasks.arm.kinematic import stepper_step
 from qdsega.tasks.arm.servo import ramp, tracking_setpoints
 from qdsega.tasks.arm.task import gene_angles, observe_sector
 
 ARM_Z = 0.05  # height of the arm's plane in the model [m]
+GUESS_MOVE = -2  # pair_index of a missing move guessed by the minimal model (ArmPhysics.guess)
 
 
 
@@ -212,6 +215,7 @@ class ArmPhysicsData(NamedTuple):
     pair_index: np.ndarray  # (n_states, n_actions) row of the move in ``moves``, -1: missing
     moves: ArmMoves
     params: ArmParams
+    angles: np.ndarray  # (n_states, n_joints) the states' joint angles [rad] (for a guess)
     epoch: int = 0  # the cache's epoch the rows are of (``TransitionCache.keep``)
 
 
@@ -247,6 +251,8 @@ def _end_in_goal(pair, moves, prm):
 def _step(data, s, a, s_next, env, rng):
     prm = data.params
     pair = data.pair_index[s, a]
+    if pair == GUESS_MOVE:  # only the trials' look-ahead copy meets one (ArmPhysics.guess)
+        return stepper_step(data, s, a, s_next, env, rng)
     if pair < 0:
         return 0.0, MISSING, 0, REACHED
     code, t = follow(pair, data.moves, env[0], prm)
@@ -308,8 +314,10 @@ class ArmPhysics:
             self.cache.keep(k for row in pairs for k in row)
         pair_index = np.array([[self.cache.index.get(k, -1) for k in row] for row in pairs],
                               dtype=np.int64).reshape(subset.n_states, subset.n_actions)
-        data = ArmPhysicsData(subset.states, subset.next_state, subset.copies, pair_index,
-                              self.moves(), params, self.cache.epoch)
+        data = ArmPhysicsData(genes=subset.states, next_state=subset.next_state,
+                              copies=subset.copies, pair_index=pair_index, moves=self.moves(),
+                              params=params, angles=gene_angles(subset.states, self.arm),
+                              epoch=self.cache.epoch)
         return self._evaluate(data, [(0, a) for a in np.flatnonzero(pair_index[0] < 0)])
 
     def _current(self, data: ArmPhysicsData) -> None:
@@ -336,14 +344,34 @@ class ArmPhysics:
             data.pair_index[s, a] = self.cache.index[key]
         return data._replace(moves=self.moves())
 
-    def provide(self, data: ArmPhysicsData, s: int, a: int) -> ArmPhysicsData:
-        # with (s, a), the state's other missing moves of the most common phenotypes: one
-        # batch keeps both threads busy; what is cached never changes a result
+    def provide(self, data: ArmPhysicsData, s: int, a: int, *,
+                ahead: Sequence[tuple[int, int]] = ()) -> ArmPhysicsData:
+        # with (s, a) and the moves ``ahead`` (the trials' likely next stops), the state's
+        # other missing moves of the most common phenotypes: one batch keeps both threads
+        # busy; what is cached never changes a result
         missing = np.flatnonzero(data.pair_index[s] < 0)
         missing = missing[missing != a]
         extra = missing[np.argsort(-data.copies[missing], kind="stable")]
-        return self._evaluate(data, [(s, a)] + [(s, int(b)) for b in
-                                                extra[: self.config.prefetch - 1]])
+        return self._evaluate(data, [(s, a), *ahead] + [(s, int(b)) for b in
+                                                        extra[: self.config.prefetch - 1]])
+
+    def guess(self, data: ArmPhysicsData, s: int, a: int) -> ArmPhysicsData | None:
+        """The data with the missing move (s, a) guessed (``qlearning.run_trials``): the
+        stepping motors' move of the minimal model, timed as the servos move (the calibrated
+        minimal model's speed and settling under the ``ramp`` profile, whose touch verdicts
+        agree with physics in 99.3 % of (move, phase) pairs, README; the stepping motors'
+        own under ``tracking``, which arrives with them); None with ``simulate_ahead`` off.
+        The physics kernel reads neither of the two constants for a stored move."""
+        if not self.config.simulate_ahead:
+            return None
+        params = data.params
+        if self.config.servo_profile == "ramp":
+            timed = MINIMAL_MODELS["calibrated"].apply(self.arm)
+            params = params._replace(joint_speed=timed.joint_speed,
+                                     settle_time=timed.settle_time_s)
+        pair_index = data.pair_index.copy()
+        pair_index[s, a] = GUESS_MOVE
+        return data._replace(pair_index=pair_index, params=params)
 
     def trajectory(self, data: ArmPhysicsData, s: int, a: int) -> Transition:
         """The stored move (s, a) (it must be in ``data``)."""
