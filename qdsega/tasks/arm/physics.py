@@ -293,6 +293,7 @@ class ArmPhysics:
             raise ValueError(f"the MJCF links are {link} m long, the configuration says "
                              f"{arm.link_length}")
         self.simulator = TransitionSimulator(self.model, arm, self.config)
+        self._servo_timing = MINIMAL_MODELS["calibrated"].apply(arm)  # for ``guess``
         self.cache = cache if cache is not None else transition_cache(arm.n_links)
 
     def step_kernel(self) -> Any:
@@ -366,7 +367,7 @@ class ArmPhysics:
             return None
         params = data.params
         if self.config.servo_profile == "ramp":
-            timed = MINIMAL_MODELS["calibrated"].apply(self.arm)
+            timed = self._servo_timing
             params = params._replace(joint_speed=timed.joint_speed,
                                      settle_time=timed.settle_time_s)
         pair_index = data.pair_index.copy()
