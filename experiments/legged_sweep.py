@@ -48,7 +48,7 @@ from qdsega.cli import (
     out_dir,
     trials_int,
 )
-from qdsega.io import read_csv, read_json, write_csv
+from qdsega.io import csv_value, read_csv, read_json, write_csv
 from qdsega.rundir import CONFIG, SUMMARY, RunDirError, check_writable, same_configuration
 from qdsega.stats import bootstrap_interval, wilson_interval
 from qdsega.tasks.legged.config import PRESETS
@@ -257,7 +257,7 @@ def optimal_policy_columns(path: Path) -> tuple[float, float]:
 
 def _earlier_rows(out: Path, now: set[tuple[str, int]]) -> list[dict[str, Any]]:
     """The rows of ``sweep.csv`` that an earlier invocation wrote for runs not summarised
-    now and still finished in ``out``, as written (numbers read back as floats)."""
+    now and still finished in ``out``, as written (``csv_value``)."""
     path = out / "sweep.csv"
     if not path.exists():
         return []
@@ -266,18 +266,8 @@ def _earlier_rows(out: Path, now: set[tuple[str, int]]) -> list[dict[str, Any]]:
         preset, seed = row["preset"], int(row["seed"])
         if (preset, seed) in now or not (run_dir(out, preset, seed) / SUMMARY).exists():
             continue
-        kept.append({k: _number(v) if k != "preset" else v for k, v in row.items()})
+        kept.append({k: csv_value(v) if k != "preset" else v for k, v in row.items()})
     return kept
-
-
-def _number(text: str) -> Any:
-    try:
-        return int(text)
-    except ValueError:
-        try:
-            return float(text)
-        except ValueError:
-            return text
 
 
 def summarise(out: Path, presets: list[str], seeds: list[int]) -> str:

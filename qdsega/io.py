@@ -57,6 +57,18 @@ def _csv_cell(value: Any) -> str:
     return str(value)
 
 
+def csv_value(text: str) -> Any:
+    """A cell of ``read_csv`` as the number it was written from (``_csv_cell``: a float's
+    repr reads back to the same float), or the text itself."""
+    try:
+        return int(text)
+    except ValueError:
+        try:
+            return float(text)
+        except ValueError:
+            return text
+
+
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     """Rows of dicts with one key set (the first row's order) as a CSV with a header."""
     CsvRows(path, rows).write()

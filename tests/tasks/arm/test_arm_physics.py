@@ -236,31 +236,14 @@ def test_shadow_trials_meet_the_same_choices_and_leave_the_run_unchanged(task):
     assert alone.shadow is None and shadowed.shadow.n_trials == 60
 
 
-def test_moves_simulated_ahead_change_nothing_but_the_stops() -> None:
+def test_moves_simulated_ahead_change_nothing_but_the_stops(look_ahead_trials) -> None:
     # simulate_ahead guesses a missing move with the minimal model's to find the trials' next
     # stop and simulates that move in the same batch: the same learning, fewer stops
-    from qdsega.qlearning import run_trials
-    from qdsega.subset import build_closed_subset
-
     genes = np.random.default_rng(3).integers(0, CFG.gene_symbols, (12, CFG.n_links))
-    out = {}
-    for ahead in (False, True):
-        task = ArmTask.physics(CFG, ArmPhysicsConfig(simulate_ahead=ahead),
-                               evaluation_steps=STEPS)
-        subset = build_closed_subset(genes, task.initial_state, task.reach)
-        batches = []
-
-        def provide(data, s, a, ahead=(), task=task, batches=batches):
-            batches.append(1 + len(ahead))
-            return task.provide(data, s, a, ahead=ahead)
-
-        q = np.zeros((subset.n_states, task.n_exterior, subset.n_actions))
-        trials = np.random.default_rng(8)
-        stats = run_trials(task.kernels(), task.data(subset), q, subset.next_state, initial=0,
-                           n_trials=40, max_steps=6, alpha=0.5, gamma=0.9, temperature=5.0,
-                           env_size=task.env_size, rng=trials, provide=provide,
-                           guess=task.guess)
-        out[ahead] = (q, stats, trials.random(), batches, len(task.backend.cache))
+    out = look_ahead_trials(
+        lambda ahead: ArmTask.physics(CFG, ArmPhysicsConfig(simulate_ahead=ahead),
+                                      evaluation_steps=STEPS),
+        genes, n_trials=40, max_steps=6)
     np.testing.assert_array_equal(out[True][0], out[False][0])
     assert out[True][1] == out[False][1]  # every count: they feed the fitness, the GA
     assert out[True][2] == out[False][2]

@@ -959,33 +959,16 @@ def test_an_override_of_the_physics_section_reaches_the_backend(tmp_path, monkey
     assert not (tmp_path / "minimal").exists()
 
 
-def test_steps_simulated_ahead_change_nothing_but_the_stops() -> None:
+def test_steps_simulated_ahead_change_nothing_but_the_stops(look_ahead_trials) -> None:
     # simulate_ahead guesses a missing step's verdict from the support screen to find the
     # trials' next stop and simulates it in the same batch: the same learning, fewer stops
-    from qdsega.qlearning import run_trials
-    from qdsega.subset import build_closed_subset
     from qdsega.tasks.legged.task import LeggedTask
 
-    rng = np.random.default_rng(3)
-    genes = rng.integers(0, 4, (24, N_LEGS))
-    out = {}
-    for ahead in (False, True):
-        task = LeggedTask.physics(CONFIG, (), LeggedPhysicsConfig(simulate_ahead=ahead),
-                                  evaluation_steps=STEPS)
-        subset = build_closed_subset(genes, task.initial_state, task.reach)
-        batches = []
-
-        def provide(data, s, a, ahead=(), task=task, batches=batches):
-            batches.append(1 + len(ahead))
-            return task.provide(data, s, a, ahead=ahead)
-
-        q = np.zeros((subset.n_states, task.n_exterior, subset.n_actions))
-        trials = np.random.default_rng(8)
-        stats = run_trials(task.kernels(), task.data(subset), q, subset.next_state, initial=0,
-                           n_trials=150, max_steps=8, alpha=0.5, gamma=0.9, temperature=5.0,
-                           env_size=task.env_size, rng=trials, provide=provide,
-                           guess=task.guess)
-        out[ahead] = (q, stats, trials.random(), batches)
+    genes = np.random.default_rng(3).integers(0, 4, (24, N_LEGS))
+    out = look_ahead_trials(
+        lambda ahead: LeggedTask.physics(CONFIG, (), LeggedPhysicsConfig(simulate_ahead=ahead),
+                                         evaluation_steps=STEPS),
+        genes, n_trials=150, max_steps=8)
     np.testing.assert_array_equal(out[True][0], out[False][0])
     assert out[True][1] == out[False][1]  # every count: they feed the fitness, the GA
     assert out[True][2] == out[False][2]
