@@ -149,6 +149,11 @@ class LeggedPhysicsConfig:
         "x tan 2.5 deg = 6.5 mm); a driving foot's force flickers 0-10 N from one step to the "
         "next, and after a walk lift errors of up to 1.5 deg leave held-down feet a few mm up "
         "(2 mm: a learned step's verdict hung on that, issue 12); lifted, a foot is 39 mm clear")
+    cached_touch_clearance_m: float = choice(
+        0.006, "a cached step reads feet on the floor within the same band as a continuous "
+        "run (a variant narrows it: the start a previous step leaves moves a learned step's "
+        "tilt by up to 0.56 deg, 1.5 mm at a foot 0.15 m out, and a step at the band's edge "
+        "then stands from a settled stance and falls from the last step's end; issue 12)")
     support_margin: float = choice(0.0, "the COM may come as close as this to the polygon's "
                                    "edge [m]")
     tumble_persist_s: float = choice(
@@ -205,6 +210,10 @@ class LeggedPhysicsConfig:
         if self.still_step_order not in ("lift_first", "support_first"):
             raise ValueError(f"still_step_order must be 'lift_first' or 'support_first', got "
                              f"{self.still_step_order!r}")
+        if not 0.0 <= self.cached_touch_clearance_m <= self.touch_clearance_m:
+            raise ValueError(f"cached_touch_clearance_m must be in [0, touch_clearance_m = "
+                             f"{self.touch_clearance_m}] (the cached rule is the stricter), "
+                             f"got {self.cached_touch_clearance_m}")
         if min(self.lift_time_s, self.swing_time_s, self.lower_time_s) <= 0:
             raise ValueError("phase times must be > 0")
         if min(self.tolerance_deg, self.settle_timeout_s, self.rest_settle_s,

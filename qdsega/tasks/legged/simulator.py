@@ -157,8 +157,11 @@ class TransitionSimulator:
         self.com_adr, self.torso_adr, self.up_adr = adr("com"), adr("torso_force"), adr("torso_up")
         self.torque_adr = np.array([adr(f"{kind}{leg}_torque") for leg in legs
                                     for kind in ("swing", "lift")])
-        # a foot whose centre is this low rests on the floor (its radius and a clearance)
-        self.touch_z = float(model.geom("foot1").size[0]) + config.touch_clearance_m
+        # a foot whose centre is this low rests on the floor (its radius and a clearance):
+        # in a continuous run, and (no higher) for a cached step
+        radius = float(model.geom("foot1").size[0])
+        self.touch_z = radius + config.touch_clearance_m
+        self.cached_touch_z = radius + config.cached_touch_clearance_m
         # ``_ramps``: the column of each (start, duration) kept so far
         self._ramp_index: dict[tuple[float, float], int] = {}
         self._ramp_matrix = np.zeros((0, 0))
@@ -266,11 +269,12 @@ class TransitionSimulator:
         ``held_up`` as ``held_up`` gives it, a row for each row of ``sensordata``. ``rule``:
         the cached steps' (``cached_*`` of the config: stricter) or a continuous run's."""
         cfg = self.config
-        persist, tilt = ((cfg.cached_tumble_persist_s, cfg.cached_max_tilt_deg)
-                         if rule == "cached" else (cfg.tumble_persist_s, cfg.max_tilt_deg))
+        persist, tilt, touch_z = (
+            (cfg.cached_tumble_persist_s, cfg.cached_max_tilt_deg, self.cached_touch_z)
+            if rule == "cached" else (cfg.tumble_persist_s, cfg.max_tilt_deg, self.touch_z))
         row, kind, outside = support_scan(
             sensordata, held_up, start, outside, self.force_adr, self.pos_adr, self.com_adr,
-            self.torso_adr, self.up_adr, cfg.load_threshold_n, self.touch_z,
+            self.torso_adr, self.up_adr, cfg.load_threshold_n, touch_z,
             cfg.support_margin, max(1, round(persist / self.dt)), math.cos(math.radians(tilt)))
         return int(row), int(kind), int(outside)
 

@@ -12,7 +12,8 @@ robot tumbles when the COM is outside that polygon (``support_margin``) for
 step outside adds one, each inside takes one back, never below zero), when a foot held up
 carries load (the body fell onto a lifted foot), when the torso tilts past
 ``max_tilt_deg``, or when the torso touches the floor. A cached step is judged with the
-stricter ``cached_tumble_persist_s`` and ``cached_max_tilt_deg`` (the simulator's ``rule``):
+stricter ``cached_tumble_persist_s`` and ``cached_max_tilt_deg`` (the simulator's ``rule``),
+and ``cached_touch_clearance_m`` for the band (the same by default; a variant narrows it):
 the hysteresis that keeps a verdict from hanging on the step's start state.
 
 Why a persistence time: a foot's contact force flickers between 0 and 10 N from one 4 ms

@@ -822,7 +822,8 @@ def test_a_step_whose_verdict_depends_on_its_start_is_cached_as_the_worse() -> N
     (With today's 6 mm it stands from both starts in a continuous run.) The case is of the
     model before the elliptic friction cone, so it is built with the pyramidal one."""
     intact = LeggedPhysics(CONFIG, (), dataclasses.replace(LeggedPhysicsConfig(),
-                                                           touch_clearance_m=0.002),
+                                                           touch_clearance_m=0.002,
+                                                           cached_touch_clearance_m=0.002),
                            evaluation_steps=STEPS)
     intact.model.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL  # nothing simulated yet
     sim = intact.simulator
@@ -840,6 +841,35 @@ def test_a_step_whose_verdict_depends_on_its_start_is_cached_as_the_worse() -> N
     assert not from_rest.tumbled and from_last.tumbled
     assert all(r.tumbled for r in sim.simulate(*both, rule="cached"))
     assert intact.chain(gait, stance())["stopped_at"] is not None
+
+
+def test_a_narrower_cached_band_gives_a_start_dependent_step_the_worse_verdict(
+        intact: LeggedPhysics) -> None:
+    """Issue 12: steps 1-2 of a greedy gait learned under today's rule (lat100six seed 3,
+    generation 99, README). Step 2 rolls the body 2.4 deg onto two loaded feet from its
+    settled stance, 3.0 deg from where step 1 left it (the start shifts a learned step's
+    tilt by up to 0.56 deg), and the far held-down feet leave the 6 mm band: it stands from
+    the first start and falls from the second, so the cache said walk where the continuous
+    run fell. The cached rule read with a band narrower by that shift (4.5 mm) judges it
+    from its settled stance as a tumble, the worse of the two, and the cached gait stops
+    where the continuous one does."""
+    gait = np.array([[2, 2, 1, 2, 3, 2, 1, 1, 2, 2, 2, 3], [2, 2, 4, 2, 1, 3, 2, 2, 4, 3, 4, 1]])
+    sim = intact.simulator
+    settled = intact.rest_state(gait[0])
+    assert not sim.simulate(settled[None], gait[:1], gait[1:])[0].tumbled
+    assert intact.chain(gait, stance())["stopped_at"] is None
+    assert continuous_run(intact, gait)["stopped_at"] == 2
+    narrow = LeggedPhysics(CONFIG, (), LeggedPhysicsConfig(cached_touch_clearance_m=0.0045),
+                           evaluation_steps=STEPS)
+    res = narrow.simulator.simulate(narrow.rest_state(gait[0])[None], gait[:1], gait[1:])[0]
+    assert res.tumbled and res.fall_kind == COM_OUTSIDE
+    assert narrow.chain(gait, stance())["stopped_at"] == 2
+    assert continuous_run(narrow, gait)["stopped_at"] == 2  # the continuous rule is unchanged
+
+
+def test_the_cached_band_is_refused_wider_than_the_continuous_one() -> None:
+    with pytest.raises(ValueError, match="cached_touch_clearance_m must be in"):
+        LeggedPhysicsConfig(cached_touch_clearance_m=0.007)
 
 
 def _turned(state: np.ndarray, sim: TransitionSimulator, yaw: float) -> np.ndarray:
