@@ -176,7 +176,8 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None,
     trials = {
         "optimal17": physics_ceiling.optimal_policy_trial(
             steps, subset, n, gamma=float(config["qdsega"]["gamma"]),
-            reward_scale=legged.reward_scale, lateral_weight=weight, turn_weight=turn),
+            reward_scale=legged.reward_scale, lateral_weight=weight, turn_weight=turn,
+            heading_weight=legged.heading_weight),
         "ceiling": physics_ceiling.best_trial(steps, subset, n),
         "straight": physics_ceiling.best_trial(steps, subset, n, final_heading_deg=STRAIGHT_DEG),
     }

@@ -23,7 +23,7 @@ from numba import njit
 
 from qdsega.subset import ClosedSubset
 from qdsega.tasks.legged.minimal import side_forces, support_stable
-from qdsega.tasks.legged.task import LeggedTask
+from qdsega.tasks.legged.task import LeggedTask, wrapped
 
 
 @njit(cache=True)
@@ -106,7 +106,7 @@ def best_distance_per_step(task: LeggedTask, subset: ClosedSubset, n_steps: int)
 
 @njit(cache=True)
 def _optimal_policy(du, turn, falls, next_state, step, k_max, gamma, reward_scale,
-                    lateral_weight, turn_weight, tumble_penalty, tol):
+                    lateral_weight, turn_weight, heading_weight, tumble_penalty, tol):
     """Value iteration of the discounted return of (17) over (leg state, heading k),
     ``|k| <= k_max`` (clipped beyond); returns the optimal value and the greedy action of
     every (state, k); ``step`` is the turn [rad] of one unit of ``turn``."""
@@ -130,6 +130,8 @@ def _optimal_policy(du, turn, falls, next_state, step, k_max, gamma, reward_scal
                         g = (reward_scale * du[s, a] * cos_k[ki]
                              - lateral_weight * abs(du[s, a]) * sin_k[ki]
                              - turn_weight * abs(turn[s, a]) * step
+                             - heading_weight * (abs(wrapped((k2 - k_max) * step))
+                                                 - abs(wrapped((ki - k_max) * step)))
                              + gamma * value[next_state[a], k2])
                     if g > best:
                         best = g
@@ -148,7 +150,8 @@ def optimal_policy(task: LeggedTask, subset: ClosedSubset, *, gamma: float
     indexed by (leg state, ``k + k_max``) for the heading ``k c_theta u``.
 
     The light is at infinity on +x, so a step from heading theta pays ``scale du cos(theta)
-    - lateral_weight |du sin(theta)| - turn_weight |turn|``; a tumbling step pays the
+    - lateral_weight |du sin(theta)| - turn_weight |turn| - heading_weight (|theta'| -
+    |theta|)``; a tumbling step pays the
     penalty alone and ends the trial; the step limit does not (as in the trial loop), so
     this is Q-learning's fixed point (1) over exact headings. Found by value iteration;
     headings are clipped at a full turn either way (``k_max``), which no trial of interest
@@ -172,6 +175,7 @@ def _solve(task, subset, gamma):
     k_max = int(np.ceil(2.0 * np.pi / step)) if step > 0 else 0  # a full turn either way
     value, policy = _optimal_policy(*tables, subset.next_state, step, k_max, gamma,
                                     cfg.reward_scale, cfg.lateral_weight, cfg.turn_weight,
+                                    cfg.heading_weight,
                                     cfg.tumble_penalty,
                                     1e-9)
     return value, policy, k_max, tables

@@ -78,6 +78,12 @@ class LeggedConfig:
         "[rad] (issue 12): a step's turn depends on (leg state, action) alone, so the learner "
         "sees it in every heading state, where the lateral term grows only with the heading",
         paper=True)
+    heading_weight: float = choice(
+        0.0, "paper: (17) has no heading term; a variant adds - w (|theta(t)| - |theta(t-1)|) "
+        "[rad], the heading wrapped to [-pi, pi): a potential-based term (Ng, Harada and "
+        "Russell 1999) that charges a net turn away from the light and pays the turn back, "
+        "so it does not charge the wobble every MuJoCo step has either way (issue 12)",
+        paper=True)
     initial_leg_state: int = choice(FORWARD_DOWN, "every leg forward and down at the start "
                                     "of a trial: a stable stance, ready to drive")
     heading_bins_deg: tuple[float, ...] = choice(
@@ -98,6 +104,9 @@ class LeggedConfig:
                              f"{self.heading_states!r}")
         if not (math.isfinite(self.turn_weight) and self.turn_weight >= 0.0):
             raise ValueError(f"turn_weight must be a finite number >= 0, got {self.turn_weight}")
+        if not (math.isfinite(self.heading_weight) and self.heading_weight >= 0.0):
+            raise ValueError(f"heading_weight must be a finite number >= 0, got "
+                             f"{self.heading_weight}")
         if self.u <= 0 or self.v < 0 or self.c_u <= 0 or self.c_theta < 0:
             raise ValueError("u, c_u must be > 0 and v, c_theta >= 0")
         if self.initial_leg_state not in (1, 2, 3, 4):

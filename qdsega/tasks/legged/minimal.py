@@ -150,7 +150,7 @@ def _step(data, s, a, s_next, env, rng):
     e2 = observe_bearing(data, env)
     if not data.stable[s_next]:
         return data.params.tumble_penalty, PENALTY, e2, REACHED
-    return step_reward(data.params, x0, y0, x, y, theta - theta0), CONTINUE, e2, REACHED
+    return step_reward(data.params, x0, y0, x, y, theta0, theta - theta0), CONTINUE, e2, REACHED
 
 
 def optimal_distance_per_step(config: LeggedConfig, working_per_side: tuple[int, int]) -> float:

@@ -110,7 +110,7 @@ def _step(data, s, a, s_next, env, rng):
         return data.params.tumble_penalty, PENALTY, e2, reason
     if reason != REACHED:
         return data.lower_agent_penalty, LOWER_AGENT_PENALTY, e2, reason
-    return step_reward(data.params, x0, y0, x, y, delta[pair, 2]), CONTINUE, e2, REACHED
+    return step_reward(data.params, x0, y0, x, y, th0, delta[pair, 2]), CONTINUE, e2, REACHED
 
 
 class LeggedPhysics:

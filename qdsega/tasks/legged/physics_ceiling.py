@@ -35,6 +35,7 @@ from numba import njit
 
 from qdsega.layered import REACHED
 from qdsega.subset import ClosedSubset
+from qdsega.tasks.legged.task import wrapped
 
 HEADING_STEP_DEG = 0.25  # the lattice: a 30-step trial's heading within a few x 0.25 deg
 HEADING_LIMIT_DEG = 90.0  # headings clipped here: no trial of interest turns that far
@@ -72,7 +73,7 @@ def _world(dx, dy, theta):
 
 @njit(cache=True)
 def _optimal_policy(dx, dy, turn, shift, penalty, next_state, h, k_max, gamma, scale, lateral,
-                    turn_weight, tol):
+                    turn_weight, heading_weight, tol):
     n_s, n_a = dx.shape
     width = 2 * k_max + 1
     value = np.zeros((n_s, width))
@@ -91,6 +92,8 @@ def _optimal_policy(dx, dy, turn, shift, penalty, next_state, h, k_max, gamma, s
                         wx, wy = _world(dx[s, a], dy[s, a], theta)
                         k2 = min(max(ki + shift[s, a], 0), width - 1)
                         g = (scale * wx - lateral * abs(wy) - turn_weight * abs(turn[s, a])
+                             - heading_weight * (abs(wrapped((k2 - k_max) * h))
+                                                 - abs(wrapped(theta)))
                              + gamma * value[next_state[a], k2])
                     if g > best:
                         best = g
@@ -167,15 +170,17 @@ def follow(steps: PhysicsSteps, next_state: np.ndarray, choose: Any, n_steps: in
 
 def optimal_policy_trial(steps: PhysicsSteps, subset: ClosedSubset, n_steps: int, *,
                          gamma: float, reward_scale: float, lateral_weight: float,
-                         turn_weight: float = 0.0) -> dict[str, Any]:
+                         turn_weight: float = 0.0, heading_weight: float = 0.0
+                         ) -> dict[str, Any]:
     """``follow`` of the optimal policy of the discounted return of (17) (module docstring),
-    less ``turn_weight |turn|`` a step where the reward has a turn term (a variant)."""
+    less ``turn_weight |turn|`` a step where the reward has a turn term and ``heading_weight
+    (|theta'| - |theta|)`` where it has a heading term (variants; the lattice's headings)."""
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"gamma must be in [0, 1), got {gamma}")
     h, k_max, shift = _lattice(steps)
     policy = _optimal_policy(steps.dx, steps.dy, steps.turn, shift, steps.penalty,
                              subset.next_state, h, k_max, gamma, reward_scale, lateral_weight,
-                             turn_weight, 1e-9)
+                             turn_weight, heading_weight, 1e-9)
     return follow(steps, subset.next_state, lambda t, s, k: policy[s, k], n_steps)
 
 

@@ -32,6 +32,7 @@ class LeggedParams(NamedTuple):
     reward_scale: float
     lateral_weight: float
     turn_weight: float
+    heading_weight: float
     heading_bins: np.ndarray  # (n,) bearing boundaries [rad]: a state between two, the
     # last beyond both ends; or, heading_open, (n - 1,) splits of n open-ended states
     heading_open: bool
@@ -42,7 +43,7 @@ def legged_params(config: LeggedConfig) -> LeggedParams:
     if config.heading_states == "centred":  # the angles are the states' centres
         bins = 0.5 * (bins[:-1] + bins[1:])
     return LeggedParams(config.light_distance, config.tumble_penalty, config.reward_scale,
-                        config.lateral_weight, config.turn_weight, bins,
+                        config.lateral_weight, config.turn_weight, config.heading_weight, bins,
                         config.heading_states == "centred")
 
 
@@ -91,14 +92,25 @@ def reset_pose(data, env, rng):
 
 
 @njit(cache=True)
-def step_reward(prm, x0, y0, x, y, turn):
+def wrapped(angle):
+    """``angle`` [rad] wrapped to [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def step_reward(prm, x0, y0, x, y, heading0, turn):
     """(17): r = 100 (d(t-1) - d(t)) - |y(t) - y(t-1)|, d the distance to the light (the
     lateral term's weight, 1 in the paper, is ``LeggedConfig.lateral_weight``), less
-    ``turn_weight |turn|`` for the step's turn [rad] (0 in the paper: a variant)."""
+    ``turn_weight |turn|`` for the step's turn [rad] and ``heading_weight (|theta(t)| -
+    |theta(t-1)|)`` for the heading before it ``heading0`` [rad] and after (both 0 in the
+    paper: variants)."""
     d0 = math.hypot(prm.light_distance - x0, y0)
     d1 = math.hypot(prm.light_distance - x, y)
-    return (prm.reward_scale * (d0 - d1) - prm.lateral_weight * abs(y - y0)
-            - prm.turn_weight * abs(turn))
+    r = (prm.reward_scale * (d0 - d1) - prm.lateral_weight * abs(y - y0)
+         - prm.turn_weight * abs(turn))
+    if prm.heading_weight != 0.0:
+        r -= prm.heading_weight * (abs(wrapped(heading0 + turn)) - abs(wrapped(heading0)))
+    return r
 
 
 def discounted_return(track: np.ndarray, params: LeggedParams, gamma: float) -> float:
@@ -111,13 +123,15 @@ def discounted_return(track: np.ndarray, params: LeggedParams, gamma: float) -> 
         ValueError: a turn term and a track without headings.
     """
     track = np.asarray(track, dtype=float)
-    if params.turn_weight != 0.0 and track.shape[1] < 3:
-        raise ValueError("a reward with a turn term needs the track's headings (column 2)")
-    turns = np.zeros(len(track) - 1)
+    if (params.turn_weight != 0.0 or params.heading_weight != 0.0) and track.shape[1] < 3:
+        raise ValueError("a reward with a turn or heading term needs the track's headings "
+                         "(column 2)")
+    turns, headings = np.zeros(len(track) - 1), np.zeros(len(track))
     if track.shape[1] >= 3:  # headings may be wrapped to [-pi, pi): a step's turn is not
         turns = (np.diff(track[:, 2]) + np.pi) % (2.0 * np.pi) - np.pi
-    rewards = [step_reward(params, a[0], a[1], b[0], b[1], t)
-               for a, b, t in zip(track[:-1], track[1:], turns, strict=True)]
+        headings = track[:, 2]
+    rewards = [step_reward(params, a[0], a[1], b[0], b[1], h, t)
+               for a, b, h, t in zip(track[:-1], track[1:], headings[:-1], turns, strict=True)]
     return float(sum(gamma ** t * r for t, r in enumerate(rewards)))
 
 

@@ -102,6 +102,7 @@ def _best_discounted_return(task, subset, gamma, depth, state=0, theta=0.0):
     from functools import cache
 
     from qdsega.tasks.legged.minimal import body_step, side_forces, support_stable
+    from qdsega.tasks.legged.task import wrapped
 
     cfg = task.config
     states = subset.states + 1
@@ -120,21 +121,24 @@ def _best_discounted_return(task, subset, gamma, depth, state=0, theta=0.0):
             else:
                 out = max(out, cfg.reward_scale * dx - cfg.lateral_weight * abs(dy)
                           - cfg.turn_weight * abs(theta2 - theta)
+                          - cfg.heading_weight * (abs(wrapped(theta2)) - abs(wrapped(theta)))
                           + gamma * best(int(s2), round(theta2, 9), d - 1))
         return out
 
     return best(state, round(theta, 9), depth)
 
 
-@pytest.mark.parametrize("turn_weight", [0.0, 2.0])
-def test_the_optimal_policy_is_the_best_of_every_sequence_and_walks_as_simulated(turn_weight):
+@pytest.mark.parametrize("turn_weight, heading_weight", [(0.0, 0.0), (2.0, 0.0), (0.0, 30.0)])
+def test_the_optimal_policy_is_the_best_of_every_sequence_and_walks_as_simulated(
+        turn_weight, heading_weight):
     """Value iteration against brute force over every 9-step sequence (the discounted tail
     beyond is below 0.3^9 x 100 / 0.7 = 0.003), on a broken body that turns 0.5 rad a unit
     of moment so that headings matter, with and without a turn term; then the trial it
-    walks against simulation."""
+    walks against simulation; and with a heading term."""
     from qdsega.tasks.legged.ceiling import optimal_policy, optimal_policy_trial, step_tables
 
-    cfg = LeggedConfig(c_theta=0.5, lateral_weight=20.0, turn_weight=turn_weight)
+    cfg = LeggedConfig(c_theta=0.5, lateral_weight=20.0, turn_weight=turn_weight,
+                       heading_weight=heading_weight)
     task = LeggedTask.minimal(cfg, (1, 3), evaluation_steps=12)
     rng = np.random.default_rng(11)
     subset = _subset(task, np.concatenate([rng.integers(0, 4, size=(5, 12)),
@@ -155,7 +159,13 @@ def test_the_optimal_policy_is_the_best_of_every_sequence_and_walks_as_simulated
     x, y = run["poses"][-1, 0], run["poses"][-1, 1]
     assert optimal_policy_trial(task, subset, 12, gamma=gamma) == pytest.approx(
         (x / 12, abs(y) / x), abs=1e-12)
-    assert abs(y) > 1e-3  # this trial turns: the heading bookkeeping is exercised
+    if heading_weight == 0.0:
+        assert abs(y) > 1e-3  # this trial turns: the heading bookkeeping is exercised
+    else:
+        assert abs(y) < 1e-12  # the heading term holds it straight
+    for k in (-2, 3, 7):  # and from turned headings (7 x 0.5 rad wraps past pi)
+        brute = _best_discounted_return(task, subset, gamma, depth, 0, k * cfg.c_theta)
+        assert abs(value[0, k + k_max] - brute) <= tail
 
 
 def test_an_action_set_that_only_tumbles_is_worth_the_penalty():

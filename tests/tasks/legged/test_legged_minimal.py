@@ -136,10 +136,52 @@ def test_the_turn_term_charges_a_steps_turn_at_any_heading():
         assert r1 == r0
 
 
+def test_the_heading_term_charges_a_turn_away_and_pays_the_turn_back():
+    """The variant's - w (|theta(t)| - |theta(t-1)|): a step that turns the body away from
+    straight ahead pays w x its turn less than under (17) as written, the same step from a
+    heading it turns back towards pays w x its turn more, so a wobble that comes back costs
+    nothing; a straight step pays the same."""
+    turning = np.array([legs(1, 1), legs(1, 2)])  # only the right side drives: it turns left
+    straight = np.array([legs(1, 1), legs(2, 2)])
+    plain, charged = (LeggedMinimalTask(dataclasses.replace(CFG, heading_weight=w))
+                      for w in (0.0, 30.0))
+
+    def reward(task, states, heading):
+        env = np.array([0.0, 0.0, heading])
+        r, _, _, _ = _step(kernel_data(task, states), 0, 0, 1, env, np.random.default_rng(0))
+        return r, env[2] - heading
+
+    for heading in (0.0, 0.7, -1.2):
+        (r0, turn), (r1, _) = reward(plain, turning, heading), reward(charged, turning, heading)
+        assert turn > 1e-3
+        away = abs(heading + turn) - abs(heading)  # +turn from 0 and 0.7, -turn from -1.2
+        assert r1 == pytest.approx(r0 - 30.0 * away, abs=1e-12)
+        assert reward(charged, straight, heading)[0] == reward(plain, straight, heading)[0]
+
+
+def test_the_heading_term_of_a_wobble_that_comes_back_is_nothing():
+    from qdsega.tasks.legged.task import discounted_return, legged_params
+
+    params = legged_params(dataclasses.replace(CFG, heading_weight=50.0))
+    wobble = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.02], [0.10, 0.0, -0.01],
+                       [0.15, 0.0, 0.0]])
+    drift = wobble.copy()
+    drift[:, 2] = [0.0, 0.02, 0.04, 0.06]
+    plain = legged_params(CFG)
+    assert discounted_return(wobble, params, 1.0) == pytest.approx(
+        discounted_return(wobble, plain, 1.0), abs=1e-12)
+    assert discounted_return(drift, params, 1.0) == pytest.approx(
+        discounted_return(drift, plain, 1.0) - 50.0 * 0.06, abs=1e-12)
+    with pytest.raises(ValueError, match="headings"):
+        discounted_return(wobble[:, :2], params, 0.9)
+
+
+@pytest.mark.parametrize("field", ["turn_weight", "heading_weight"])
 @pytest.mark.parametrize("weight", [-1.0, float("nan"), float("inf")])
-def test_a_turn_weight_that_is_not_a_finite_nonnegative_number_is_refused(weight):
-    with pytest.raises(ValueError, match="turn_weight"):
-        dataclasses.replace(CFG, turn_weight=weight)
+def test_a_turn_or_heading_weight_that_is_not_a_finite_nonnegative_number_is_refused(
+        field, weight):
+    with pytest.raises(ValueError, match=field):
+        dataclasses.replace(CFG, **{field: weight})
 
 
 def test_a_return_with_a_turn_term_needs_headings():
