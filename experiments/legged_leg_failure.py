@@ -37,6 +37,7 @@ from qdsega.config import pick_minimal_model
 from qdsega.rundir import RunDirError
 from qdsega.runner import Run
 from qdsega.tasks.legged.config import (
+    ADDED_LATER,
     DEFAULT_PRESET,
     MINIMAL_MODELS,
     PRESETS,
@@ -115,7 +116,7 @@ def build_run(cfg: LeggedExperimentConfig, out: Path) -> Run:
         n_generations=cfg.n_generations, out=out, record=record, qdsega=qd, ga=preset.ga,
         seed=cfg.seed, record_at=cfg.recorded_generations(),
         label=f"legged seed {cfg.seed} ({cfg.backend})",
-        speed_only=speed_only_paths(SPEED_ONLY_PHYSICS),
+        speed_only=speed_only_paths(SPEED_ONLY_PHYSICS), added_later=dict(ADDED_LATER),
         on_record=_video_hook(out, {cfg.generations_before, cfg.n_generations})
         if cfg.video else None,
     )

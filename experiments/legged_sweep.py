@@ -132,7 +132,7 @@ def _run(job: tuple) -> Path:
         run.planted = planted_genes(plant)
     if (path / SUMMARY).exists():  # finished: kept, if it is a run of these settings
         if not same_configuration(read_json(path / CONFIG), run.record,
-                                  speed_only=run.speed_only):
+                                  speed_only=run.speed_only, added=run.added_later):
             raise ValueError(f"{path} holds a finished run of other settings; choose another "
                              "--out")
         return path

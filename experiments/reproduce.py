@@ -136,7 +136,8 @@ class SweepRun:
                 return f"{key} {other} (this sweep: {mine})"
         run = module.build_run(module.config_from_args(args), path)
         ours = run.record
-        if same_configuration(theirs, ours, speed_only=run.speed_only):
+        if same_configuration(theirs, ours, speed_only=run.speed_only,
+                              added=run.added_later):
             return ""
         ours = json.loads(json.dumps(ours))  # as config.json holds it: lists, not tuples
         changed = sorted(k for k in set(ours) | set(theirs)

@@ -9,7 +9,7 @@ import hashlib
 import json
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -44,10 +44,24 @@ def config_digest(record: dict[str, Any], *, ignore: Sequence[str] = ()) -> str:
 
 
 def same_configuration(a: dict[str, Any], b: dict[str, Any], *,
-                       speed_only: Sequence[str] = ()) -> bool:
+                       speed_only: Sequence[str] = (),
+                       added: Mapping[str, Any] | None = None) -> bool:
     """Whether two ``config.json`` records are of one run's configuration: the same digest
-    but for the ``speed_only`` settings (present or not)."""
+    but for the ``speed_only`` settings (present or not). ``added``: settings
+    (``"section.field"``: value) that came after runs were begun, at the value every run
+    before them had; a record without one reads as having that value."""
+    a, b = (with_added(r, added or {}) for r in (a, b))
     return config_digest(a, ignore=speed_only) == config_digest(b, ignore=speed_only)
+
+
+def with_added(record: dict[str, Any], added: Mapping[str, Any]) -> dict[str, Any]:
+    """``record`` with each ``added`` setting it lacks (its section present) filled in."""
+    out = dict(record)
+    for path, value in added.items():
+        section, _, name = path.partition(".")
+        if isinstance(out.get(section), dict) and name not in out[section]:
+            out[section] = {**out[section], name: value}
+    return out
 
 
 def why(err: BaseException) -> str:
@@ -57,14 +71,16 @@ def why(err: BaseException) -> str:
 
 
 def check_out_dir(out: Path, record: dict[str, Any], resume: bool, *,
-                  locked: bool = False, speed_only: Sequence[str] = ()) -> None:
+                  locked: bool = False, speed_only: Sequence[str] = (),
+                  added: Mapping[str, Any] | None = None) -> None:
     """Refuse a directory that would lose or mix results, or cannot be written; leaves
     nothing behind (the write test is a directory made and removed at once).
 
     ``locked``: the caller holds the directory's lock (skips the test for another process).
     ``speed_only``: settings (``"section.field"``) that change how fast a run goes and
     nothing it computes: a run resumes under other values of them, or without them (a run
-    begun before they existed).
+    begun before they existed). ``added``: as ``same_configuration``'s (a run begun before
+    a setting existed resumes where the setting has the value the run had).
 
     Raises:
         RunDirError: ``out`` is not a directory or cannot be written in; is in use by
@@ -92,7 +108,7 @@ def check_out_dir(out: Path, record: dict[str, Any], resume: bool, *,
                               "it")
         try:
             theirs = read_json(out / CONFIG)
-            same = same_configuration(theirs, record, speed_only=speed_only)
+            same = same_configuration(theirs, record, speed_only=speed_only, added=added)
         except Exception as err:  # whatever is wrong, the file is unusable
             raise RunDirError(f"{out / CONFIG} is damaged ({why(err)}): the run cannot be "
                               "resumed; choose a new --out") from None

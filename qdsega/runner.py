@@ -114,6 +114,10 @@ class Run:
     #: (threads, say): ``--resume`` continues a run begun under other values of them, whose
     #: ``config.json`` stays the record it began with (``rundir.check_out_dir``)
     speed_only: tuple[str, ...] = ()
+    #: settings (``"section.field"``: value) that came after runs were begun, at the value
+    #: every run before them had: a ``config.json`` without one resumes where it has that
+    #: value (``rundir.same_configuration``)
+    added_later: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def with_change(cls, *, before: Task, after: Task, generations_before: int,
@@ -149,7 +153,8 @@ class Run:
     def check(self, *, resume: bool) -> None:
         """Everything ``run`` would refuse, refused now, reading only (see ``check_out_dir``;
         with ``resume``, the checkpoint and the files it continues are read and checked)."""
-        check_out_dir(self.out, self.record, resume, speed_only=self.speed_only)
+        check_out_dir(self.out, self.record, resume, speed_only=self.speed_only,
+                      added=self.added_later)
         if resume and (self.out / CHECKPOINT).exists():
             self._resumed()
 
@@ -251,7 +256,8 @@ class Run:
         Raises:
             RunDirError: as ``check``, or another process holds the directory.
         """
-        check_out_dir(self.out, self.record, resume, speed_only=self.speed_only)
+        check_out_dir(self.out, self.record, resume, speed_only=self.speed_only,
+                      added=self.added_later)
         self._check_planted()
         try:
             self.out.mkdir(parents=True, exist_ok=True)
@@ -259,7 +265,7 @@ class Run:
             raise RunDirError(f"--out {self.out}: {err.strerror or why(err)}") from None
         with RunLock(self.out):
             check_out_dir(self.out, self.record, resume, locked=True,  # as it is now, locked
-                          speed_only=self.speed_only)
+                          speed_only=self.speed_only, added=self.added_later)
             rows, done = self._generations(resume, stop_after, quiet)
             if done < self.n_generations:
                 return rows

@@ -181,6 +181,36 @@ def test_a_run_resumes_under_other_speed_only_settings_and_no_others(tmp_path):
         assert work_free(read_csv(out / rundir.METRICS)) == work_free(whole)
 
 
+def test_a_run_begun_before_a_setting_existed_resumes_where_it_has_the_runs_value(tmp_path):
+    """``Run.added_later``: a ``config.json`` written before a setting existed reads as
+    having the value every run then had; it resumes under that value, and is refused under
+    any other, as a changed setting is. The legged experiment names its added settings at
+    their defaults."""
+    from experiments.legged_leg_failure import LeggedExperimentConfig, build_run
+    from qdsega.io import read_json
+    from qdsega.tasks.legged.config import ADDED_LATER, LeggedConfig, LeggedPhysicsConfig
+
+    cfg = LeggedExperimentConfig(trials=20, generations_before=2, generations_after=1)
+
+    def run(out, physics, added):
+        r = build_run(cfg, out)
+        r.record = {**r.record, "physics": physics}
+        r.added_later = added
+        return r
+
+    out = tmp_path / "run"
+    run(out, {"lift_deg": 10}, {}).run(stop_after=1, quiet=True)  # before "band" existed
+    with pytest.raises(rundir.RunDirError, match="another configuration"):
+        run(out, {"lift_deg": 10, "band": 6}, {}).run(resume=True, quiet=True)
+    with pytest.raises(rundir.RunDirError, match="another configuration"):
+        run(out, {"lift_deg": 10, "band": 5}, {"physics.band": 6}).run(resume=True, quiet=True)
+    run(out, {"lift_deg": 10, "band": 6}, {"physics.band": 6}).run(resume=True, quiet=True)
+    assert read_json(out / rundir.CONFIG)["physics"] == {"lift_deg": 10}
+    assert build_run(cfg, Path("unused")).added_later == ADDED_LATER == {
+        "legged.heading_weight": LeggedConfig().heading_weight,
+        "physics.cached_touch_clearance_m": LeggedPhysicsConfig().cached_touch_clearance_m}
+
+
 def test_the_legged_experiment_names_its_speed_only_settings():
     from experiments.legged_leg_failure import LeggedExperimentConfig, build_run
     from qdsega.tasks.legged.config import SPEED_ONLY_PHYSICS

@@ -232,6 +232,14 @@ class LeggedPhysicsConfig:
                              "check_every_steps and batch_limit must be > 0")
 
 
+#: settings added after runs were begun, at the value every run before them had (the
+#: default: the behaviour they add is off), so that such a run still resumes and a sweep
+#: still keeps it (``runner.Run.added_later``)
+ADDED_LATER: dict[str, object] = {
+    "legged.heading_weight": LeggedConfig().heading_weight,  # 2026-12-24
+    "physics.cached_touch_clearance_m": LeggedPhysicsConfig().cached_touch_clearance_m,
+}
+
 #: the physics section's fields that change how fast a result comes, never the result (each
 #: tested: a step's batch and threads, the check interval, the steps simulated ahead)
 SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "simulate_ahead", "ahead_tumble_margin_m",
