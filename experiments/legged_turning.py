@@ -189,6 +189,7 @@ def run_row(run: Path, generation: int, *, lateral_weight: float | None = None,
         "learned_ratio": round(float(row["distance_per_step"]) / reference, 3),
         "learned_heading_deg": round(float(row["heading_deg"]), 1),
         "optimal17_lateral_weight": weight, "optimal17_turn_weight": turn,
+        "optimal17_heading_weight": legged.heading_weight,
     }
     if relearn:
         variant = dataclasses.replace(legged, lateral_weight=weight, turn_weight=turn)

@@ -206,9 +206,15 @@ def test_a_run_begun_before_a_setting_existed_resumes_where_it_has_the_runs_valu
         run(out, {"lift_deg": 10, "band": 5}, {"physics.band": 6}).run(resume=True, quiet=True)
     run(out, {"lift_deg": 10, "band": 6}, {"physics.band": 6}).run(resume=True, quiet=True)
     assert read_json(out / rundir.CONFIG)["physics"] == {"lift_deg": 10}
+    # the values the runs before them had, which are today's defaults too
     assert build_run(cfg, Path("unused")).added_later == ADDED_LATER == {
-        "legged.heading_weight": LeggedConfig().heading_weight,
-        "physics.cached_touch_clearance_m": LeggedPhysicsConfig().cached_touch_clearance_m}
+        "legged.heading_weight": 0.0, "physics.cached_touch_clearance_m": None}
+    assert LeggedConfig().heading_weight == 0.0
+    assert LeggedPhysicsConfig().cached_touch_clearance_m is None
+    # a record without the section (a minimal run's physics: None) is left as it is
+    minimal = {"physics": None, "seed": 0}
+    assert rundir.with_added(minimal, {"physics.band": 6}) == minimal
+    assert rundir.same_configuration(minimal, {**minimal}, added={"physics.band": 6})
 
 
 def test_the_legged_experiment_names_its_speed_only_settings():

@@ -151,9 +151,9 @@ def optimal_policy(task: LeggedTask, subset: ClosedSubset, *, gamma: float
 
     The light is at infinity on +x, so a step from heading theta pays ``scale du cos(theta)
     - lateral_weight |du sin(theta)| - turn_weight |turn| - heading_weight (|theta'| -
-    |theta|)``; a tumbling step pays the
-    penalty alone and ends the trial; the step limit does not (as in the trial loop), so
-    this is Q-learning's fixed point (1) over exact headings. Found by value iteration;
+    |theta|)``; a tumbling step pays the penalty alone and ends the trial; the step limit
+    does not (as in the trial loop), so this is Q-learning's fixed point (1) over exact
+    headings. Found by value iteration;
     headings are clipped at a full turn either way (``k_max``), which no trial of interest
     reaches.
 

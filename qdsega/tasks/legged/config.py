@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Literal
 
 from qdsega.config import GAConfig, MinimalModel, QDSEGAConfig, choice
@@ -80,9 +82,11 @@ class LeggedConfig:
         paper=True)
     heading_weight: float = choice(
         0.0, "paper: (17) has no heading term; a variant adds - w (|theta(t)| - |theta(t-1)|) "
-        "[rad], the heading wrapped to [-pi, pi): a potential-based term (Ng, Harada and "
-        "Russell 1999) that charges a net turn away from the light and pays the turn back, "
-        "so it does not charge the wobble every MuJoCo step has either way (issue 12)",
+        "[rad], the heading wrapped to [-pi, pi): a trial's plain sum of it is - w |theta(end)|; "
+        "in the discounted return it is Ng, Harada and Russell's (1999) policy-invariant "
+        "shaping plus - (1 - gamma) w |theta(t)| a step, a charge on the heading itself, so a "
+        "wobble out and back costs (1 - gamma) w its angle, where the turn term charges 2 w "
+        "(every MuJoCo step turns a little either way; issue 12)",
         paper=True)
     initial_leg_state: int = choice(FORWARD_DOWN, "every leg forward and down at the start "
                                     "of a trial: a stable stance, ready to drive")
@@ -158,11 +162,12 @@ class LeggedPhysicsConfig:
         "x tan 2.5 deg = 6.5 mm); a driving foot's force flickers 0-10 N from one step to the "
         "next, and after a walk lift errors of up to 1.5 deg leave held-down feet a few mm up "
         "(2 mm: a learned step's verdict hung on that, issue 12); lifted, a foot is 39 mm clear")
-    cached_touch_clearance_m: float = choice(
-        0.006, "a cached step reads feet on the floor within the same band as a continuous "
-        "run (a variant narrows it: the start a previous step leaves moves a learned step's "
-        "tilt by up to 0.56 deg, 1.5 mm at a foot 0.15 m out, and a step at the band's edge "
-        "then stands from a settled stance and falls from the last step's end; issue 12)")
+    cached_touch_clearance_m: float | None = choice(
+        None, "a cached step (and whether the settled stance it starts from falls) reads feet "
+        "on the floor within this band; None: touch_clearance_m, the continuous run's (a "
+        "variant narrows it: the start a previous step leaves moves a learned step's tilt by "
+        "up to 0.56 deg, 1.5 mm at a foot 0.15 m out, and a step at the band's edge then "
+        "stands from a settled stance and falls from the last step's end; issue 12)")
     support_margin: float = choice(0.0, "the COM may come as close as this to the polygon's "
                                    "edge [m]")
     tumble_persist_s: float = choice(
@@ -219,7 +224,8 @@ class LeggedPhysicsConfig:
         if self.still_step_order not in ("lift_first", "support_first"):
             raise ValueError(f"still_step_order must be 'lift_first' or 'support_first', got "
                              f"{self.still_step_order!r}")
-        if not 0.0 <= self.cached_touch_clearance_m <= self.touch_clearance_m:
+        cached = self.cached_touch_clearance_m
+        if cached is not None and not 0.0 <= cached <= self.touch_clearance_m:
             raise ValueError(f"cached_touch_clearance_m must be in [0, touch_clearance_m = "
                              f"{self.touch_clearance_m}] (the cached rule is the stricter), "
                              f"got {self.cached_touch_clearance_m}")
@@ -233,12 +239,12 @@ class LeggedPhysicsConfig:
 
 
 #: settings added after runs were begun, at the value every run before them had (the
-#: default: the behaviour they add is off), so that such a run still resumes and a sweep
-#: still keeps it (``runner.Run.added_later``)
-ADDED_LATER: dict[str, object] = {
-    "legged.heading_weight": LeggedConfig().heading_weight,  # 2026-12-24
-    "physics.cached_touch_clearance_m": LeggedPhysicsConfig().cached_touch_clearance_m,
-}
+#: behaviour they add off), so that such a run still resumes and a sweep still keeps it
+#: (``runner.Run.added_later``); literal, not read from the defaults, which may change
+ADDED_LATER: Mapping[str, object] = MappingProxyType({
+    "legged.heading_weight": 0.0,  # 2026-12-24: no heading term
+    "physics.cached_touch_clearance_m": None,  # 2026-12-24: the continuous run's band
+})
 
 #: the physics section's fields that change how fast a result comes, never the result (each
 #: tested: a step's batch and threads, the check interval, the steps simulated ahead)

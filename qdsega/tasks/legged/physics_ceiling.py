@@ -18,7 +18,8 @@ The heading is kept on a lattice of ``HEADING_STEP_DEG`` (a step's turn rounded 
 ``HEADING_LIMIT_DEG`` either way (no trial of interest turns that far); each policy is
 followed on the lattice it was made on, its x, y and heading composed exactly from the
 cached steps. The light is taken at infinity on +x, so a step from heading theta pays
-``scale dX - lateral_weight |dY|`` (less ``turn_weight |turn|`` under that variant), its
+``scale dX - lateral_weight |dY|`` (less ``turn_weight |turn|`` and ``heading_weight
+(|theta'| - |theta|)`` under those variants), its
 world displacement (``task.step_reward`` with the
 light ``light_distance`` away differs by about ``scale y dY / light_distance``).
 A step that tumbles or that the lower agents cannot finish pays its penalty and ends the

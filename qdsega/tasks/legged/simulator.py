@@ -161,7 +161,8 @@ class TransitionSimulator:
         # in a continuous run, and (no higher) for a cached step
         radius = float(model.geom("foot1").size[0])
         self.touch_z = radius + config.touch_clearance_m
-        self.cached_touch_z = radius + config.cached_touch_clearance_m
+        cached = config.cached_touch_clearance_m
+        self.cached_touch_z = self.touch_z if cached is None else radius + cached
         # ``_ramps``: the column of each (start, duration) kept so far
         self._ramp_index: dict[tuple[float, float], int] = {}
         self._ramp_matrix = np.zeros((0, 0))

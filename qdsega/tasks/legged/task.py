@@ -92,7 +92,7 @@ def reset_pose(data, env, rng):
 
 
 @njit(cache=True)
-def wrapped(angle):
+def wrapped(angle: float) -> float:
     """``angle`` [rad] wrapped to [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -115,12 +115,12 @@ def step_reward(prm, x0, y0, x, y, heading0, turn):
 
 def discounted_return(track: np.ndarray, params: LeggedParams, gamma: float) -> float:
     """The return sum_t gamma^t r(t) of reward (17) along a pose track ``(n + 1, >= 2)``
-    (x, y and, where the reward has a turn term, the heading [rad] after each step, the
-    first the start), as the learner weighs a trial from its start; a tumble's penalty is
+    (x, y and, where the reward has a turn or heading term, the heading [rad] after each
+    step, the first the start), as the learner weighs a trial from its start; a tumble's penalty is
     not in it (the track is where the body went).
 
     Raises:
-        ValueError: a turn term and a track without headings.
+        ValueError: a turn or heading term and a track without headings.
     """
     track = np.asarray(track, dtype=float)
     if (params.turn_weight != 0.0 or params.heading_weight != 0.0) and track.shape[1] < 3:

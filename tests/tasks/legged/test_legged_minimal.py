@@ -172,6 +172,13 @@ def test_the_heading_term_of_a_wobble_that_comes_back_is_nothing():
         discounted_return(wobble, plain, 1.0), abs=1e-12)
     assert discounted_return(drift, params, 1.0) == pytest.approx(
         discounted_return(drift, plain, 1.0) - 50.0 * 0.06, abs=1e-12)
+    # discounted, it is shaping plus - (1 - gamma) w |theta(t)| a step: a wobble out and
+    # back costs (1 - gamma) w x its heading, discounted
+    heading = np.abs(wobble[:, 2])
+    charge = sum(0.9 ** t * 50.0 * (heading[t + 1] - heading[t]) for t in range(3))
+    assert discounted_return(wobble, params, 0.9) == pytest.approx(
+        discounted_return(wobble, plain, 0.9) - charge, abs=1e-12)
+    assert charge == pytest.approx(50.0 * 0.1 * (0.02 + 0.01 * 0.9), abs=1e-12)
     with pytest.raises(ValueError, match="headings"):
         discounted_return(wobble[:, :2], params, 0.9)
 

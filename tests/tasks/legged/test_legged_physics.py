@@ -822,8 +822,7 @@ def test_a_step_whose_verdict_depends_on_its_start_is_cached_as_the_worse() -> N
     (With today's 6 mm it stands from both starts in a continuous run.) The case is of the
     model before the elliptic friction cone, so it is built with the pyramidal one."""
     intact = LeggedPhysics(CONFIG, (), dataclasses.replace(LeggedPhysicsConfig(),
-                                                           touch_clearance_m=0.002,
-                                                           cached_touch_clearance_m=0.002),
+                                                           touch_clearance_m=0.002),
                            evaluation_steps=STEPS)
     intact.model.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL  # nothing simulated yet
     sim = intact.simulator
@@ -867,9 +866,21 @@ def test_a_narrower_cached_band_gives_a_start_dependent_step_the_worse_verdict(
     assert continuous_run(narrow, gait)["stopped_at"] == 2  # the continuous rule is unchanged
 
 
-def test_the_cached_band_is_refused_wider_than_the_continuous_one() -> None:
+def test_the_cached_band_is_the_continuous_one_unless_set_and_never_wider() -> None:
+    from qdsega.config import parse_override
+
+    assert LeggedPhysicsConfig().cached_touch_clearance_m is None  # the continuous band
+    sim = LeggedPhysics(CONFIG, (), LeggedPhysicsConfig(touch_clearance_m=0.004),
+                        evaluation_steps=STEPS).simulator
+    assert sim.cached_touch_z == sim.touch_z
     with pytest.raises(ValueError, match="cached_touch_clearance_m must be in"):
         LeggedPhysicsConfig(cached_touch_clearance_m=0.007)
+    # an optional setting takes --override as the type it may have
+    preset = PRESETS["centred"]
+    assert parse_override("physics.cached_touch_clearance_m=0.0045", preset) == (
+        "physics", "cached_touch_clearance_m", 0.0045)
+    with pytest.raises(ValueError, match="takes a float"):
+        parse_override("physics.cached_touch_clearance_m=wide", preset)
 
 
 def _turned(state: np.ndarray, sim: TransitionSimulator, yaw: float) -> np.ndarray:
