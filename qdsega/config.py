@@ -201,12 +201,11 @@ def parse_override(text: str, preset: Any) -> tuple[str, str, Any]:
                          f"{', '.join(sections)}, got {text!r}")
     current = getattr(sections[section], field_name)
     kind = type(current)
+    annotation = typing.get_type_hints(type(sections[section]))[field_name]
     if current is None:  # an optional setting, None by default: the type it may take
-        kinds = [k for k in typing.get_args(typing.get_type_hints(
-            type(sections[section]))[field_name]) if k is not type(None)]
+        kinds = [k for k in typing.get_args(annotation) if k is not type(None)]
         kind = kinds[0] if len(kinds) == 1 else kind
     if kind is tuple:
-        annotation = typing.get_type_hints(type(sections[section]))[field_name]
         return section, field_name, _parse_numbers(
             name, raw, current, any_length=Ellipsis in typing.get_args(annotation))
     if kind not in (bool, int, float, str):

@@ -23,7 +23,7 @@ from numba import njit
 
 from qdsega.subset import ClosedSubset
 from qdsega.tasks.legged.minimal import side_forces, support_stable
-from qdsega.tasks.legged.task import LeggedTask, wrapped
+from qdsega.tasks.legged.task import LeggedTask, off_straight
 
 
 @njit(cache=True)
@@ -114,6 +114,7 @@ def _optimal_policy(du, turn, falls, next_state, step, k_max, gamma, reward_scal
     width = 2 * k_max + 1
     cos_k = np.cos((np.arange(width) - k_max) * step)
     sin_k = np.abs(np.sin((np.arange(width) - k_max) * step))
+    off = off_straight(k_max, step)
     value = np.zeros((n_s, width))
     policy = np.zeros((n_s, width), dtype=np.int64)
     while True:
@@ -130,8 +131,7 @@ def _optimal_policy(du, turn, falls, next_state, step, k_max, gamma, reward_scal
                         g = (reward_scale * du[s, a] * cos_k[ki]
                              - lateral_weight * abs(du[s, a]) * sin_k[ki]
                              - turn_weight * abs(turn[s, a]) * step
-                             - heading_weight * (abs(wrapped((k2 - k_max) * step))
-                                                 - abs(wrapped((ki - k_max) * step)))
+                             - heading_weight * (off[k2] - off[ki])
                              + gamma * value[next_state[a], k2])
                     if g > best:
                         best = g

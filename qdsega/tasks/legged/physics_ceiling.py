@@ -36,7 +36,7 @@ from numba import njit
 
 from qdsega.layered import REACHED
 from qdsega.subset import ClosedSubset
-from qdsega.tasks.legged.task import wrapped
+from qdsega.tasks.legged.task import off_straight
 
 HEADING_STEP_DEG = 0.25  # the lattice: a 30-step trial's heading within a few x 0.25 deg
 HEADING_LIMIT_DEG = 90.0  # headings clipped here: no trial of interest turns that far
@@ -77,6 +77,7 @@ def _optimal_policy(dx, dy, turn, shift, penalty, next_state, h, k_max, gamma, s
                     turn_weight, heading_weight, tol):
     n_s, n_a = dx.shape
     width = 2 * k_max + 1
+    off = off_straight(k_max, h)
     value = np.zeros((n_s, width))
     policy = np.zeros((n_s, width), dtype=np.int64)
     while True:
@@ -93,8 +94,7 @@ def _optimal_policy(dx, dy, turn, shift, penalty, next_state, h, k_max, gamma, s
                         wx, wy = _world(dx[s, a], dy[s, a], theta)
                         k2 = min(max(ki + shift[s, a], 0), width - 1)
                         g = (scale * wx - lateral * abs(wy) - turn_weight * abs(turn[s, a])
-                             - heading_weight * (abs(wrapped((k2 - k_max) * h))
-                                                 - abs(wrapped(theta)))
+                             - heading_weight * (off[k2] - off[ki])
                              + gamma * value[next_state[a], k2])
                     if g > best:
                         best = g

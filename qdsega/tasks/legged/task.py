@@ -98,6 +98,17 @@ def wrapped(angle: float) -> float:
 
 
 @njit(cache=True)
+def off_straight(k_max: int, step: float) -> np.ndarray:
+    """``(2 k_max + 1,)``: |theta| [rad] of the headings ``k step``, ``k = -k_max..k_max``,
+    wrapped: what the heading term of ``step_reward`` reads, once for a heading lattice
+    (the optimal policies' value iterations)."""
+    out = np.empty(2 * k_max + 1)
+    for i in range(2 * k_max + 1):
+        out[i] = abs(wrapped((i - k_max) * step))
+    return out
+
+
+@njit(cache=True)
 def step_reward(prm, x0, y0, x, y, heading0, turn):
     """(17): r = 100 (d(t-1) - d(t)) - |y(t) - y(t-1)|, d the distance to the light (the
     lateral term's weight, 1 in the paper, is ``LeggedConfig.lateral_weight``), less

@@ -139,8 +139,8 @@ def test_the_turn_term_charges_a_steps_turn_at_any_heading():
 def test_the_heading_term_charges_a_turn_away_and_pays_the_turn_back():
     """The variant's - w (|theta(t)| - |theta(t-1)|): a step that turns the body away from
     straight ahead pays w x its turn less than under (17) as written, the same step from a
-    heading it turns back towards pays w x its turn more, so a wobble that comes back costs
-    nothing; a straight step pays the same."""
+    heading it turns back towards pays w x its turn more (undiscounted, a wobble that comes
+    back costs nothing); a straight step pays the same."""
     turning = np.array([legs(1, 1), legs(1, 2)])  # only the right side drives: it turns left
     straight = np.array([legs(1, 1), legs(2, 2)])
     plain, charged = (LeggedMinimalTask(dataclasses.replace(CFG, heading_weight=w))
@@ -159,7 +159,7 @@ def test_the_heading_term_charges_a_turn_away_and_pays_the_turn_back():
         assert reward(charged, straight, heading)[0] == reward(plain, straight, heading)[0]
 
 
-def test_the_heading_term_of_a_wobble_that_comes_back_is_nothing():
+def test_the_heading_term_of_a_wobble_is_nothing_undiscounted_and_its_heading_discounted():
     from qdsega.tasks.legged.task import discounted_return, legged_params
 
     params = legged_params(dataclasses.replace(CFG, heading_weight=50.0))

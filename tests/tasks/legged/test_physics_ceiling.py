@@ -91,12 +91,14 @@ def test_a_turn_term_makes_the_optimum_take_the_straight_step_at_every_heading()
 
 
 def test_a_heading_term_lets_the_optimum_wobble_but_not_drift():
-    # a fast step that turns left, a fast one that turns right as much, a slower straight
-    # one: a heading term charges the turn away and pays the turn back, so the optimum
-    # alternates the fast steps (heading 0 or 2 cells every other step), where a turn term
-    # of the same weight charges every one of them and takes the straight step
-    steps, subset = one_state([0.050, 0.050, 0.049], [8 * H, -8 * H, 0.0])
+    # a fast step that turns left, a slower one that turns right as much, a slower straight
+    # one: (17) alone lets the optimum drift left (two left steps first); a heading term
+    # charges the turn away and pays the turn back, so the optimum alternates the turning
+    # steps (heading 0 or 8 cells every other step), where a turn term of the same weight
+    # charges every one of them and takes the straight step
+    steps, subset = one_state([0.052, 0.050, 0.049], [8 * H, -8 * H, 0.0])
     options = {"gamma": 0.9, "reward_scale": 100.0, "lateral_weight": 1.0}
+    assert pc.optimal_policy_trial(steps, subset, 30, **options)["heading_deg"] >= 4.0 - 1e-9
     wobble = pc.optimal_policy_trial(steps, subset, 30, heading_weight=30.0, **options)
     assert 2 not in wobble["actions"] and abs(wobble["heading_deg"]) <= 8 * 0.25 + 1e-9
     assert pc.optimal_policy_trial(steps, subset, 30, turn_weight=30.0,
