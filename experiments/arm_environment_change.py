@@ -35,9 +35,10 @@ from qdsega.cli import (
     speed_settings,
 )
 from qdsega.config import pick_minimal_model
-from qdsega.rundir import RunDirError
+from qdsega.rundir import RunDirError, with_added
 from qdsega.runner import Run
 from qdsega.tasks.arm.config import (
+    ADDED_LATER,
     DEFAULT_PRESET,
     MINIMAL_MODELS,
     PRESETS,
@@ -152,7 +153,7 @@ def build_run(cfg: ArmExperimentConfig, out: Path) -> Run:
         seed=cfg.seed, record_at={cfg.generations_before, cfg.n_generations},
         keep_state_at={cfg.generations_before}, shadow_for=shadow_for,
         label=f"arm {cfg.case} seed {cfg.seed} ({cfg.backend})",
-        speed_only=speed_only_paths(SPEED_ONLY_PHYSICS),
+        speed_only=speed_only_paths(SPEED_ONLY_PHYSICS), added_later=dict(ADDED_LATER),
         on_record=_video_hook(out) if cfg.video else None,
     )
 
@@ -193,6 +194,8 @@ def adopt_before_change(run: Run, cfg: ArmExperimentConfig, source: Path) -> Non
     except Exception as err:
         raise ValueError(f"--from {source}: no readable config.json there ({err})") from None
     ours = json.loads(json.dumps(run.record))  # as config.json holds it
+    # a setting added since reads, in a run without it, as the value every run then had
+    ours, theirs = (with_added(r, run.added_later) for r in (ours, theirs))
     differ = differs_before_change(ours, theirs, speed_only=run.speed_only)
     if differ:
         raise ValueError(f"--from {source} is not this run before the change: "

@@ -145,3 +145,24 @@ def test_an_override_of_the_physics_section_reaches_the_backend(tmp_path, capsys
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and "--backend physics" in lines[0]
     assert not (tmp_path / "minimal").exists()
+
+
+def test_a_run_begun_before_the_time_step_setting_resumes_at_the_models_step(tmp_path, capsys):
+    # physics.timestep_s came later (ADDED_LATER): a run begun without it reads as the
+    # model's 2 ms, so it goes on; asked to go on at another step it is refused
+    out = tmp_path / "run"
+    args = ["--case", "goal", "--seed", "0", "--trials", "5", "--generations-before", "2",
+            "--generations-after", "1", "--backend", "physics", "--quiet", "--out", str(out)]
+    before = exp.build_run(exp.config_from_args(exp.parser().parse_args(args)), out)
+    physics = dict(before.record["physics"])
+    assert physics.pop("timestep_s") is None
+    before.record = {**before.record, "physics": physics}
+    before.run(stop_after=1, quiet=True)
+    assert "timestep_s" not in read_json(out / "config.json")["physics"]
+    with pytest.raises(SystemExit) as err:
+        exp.main([*args, "--resume", "--override", "physics.timestep_s=0.004",
+                  "--override", "physics.record_every=2"])
+    assert err.value.code == 2
+    assert "another configuration" in capsys.readouterr().err
+    assert exp.main([*args, "--resume"]) == 0
+    assert len(read_csv(out / "metrics.csv")) == 3

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Literal
 
 from qdsega.config import GAConfig, MinimalModel, QDSEGAConfig, choice
@@ -90,6 +92,19 @@ class ArmConfig:
 #: look-ahead only simulate moves earlier, keep_only_subset drops moves that are simulated
 #: again exactly):
 #: a run resumes under other values of them (``Run.speed_only``)
+#: the coarsest time step and sample interval a move may be simulated and stored at [s]:
+#: the servos' period is 2 pi sqrt(I / kp) = 23 ms at the last joint (I = 0.0104 kg m^2,
+#: kp = 800), explicit in the stiffness, so the step stays well under a third of it; the
+#: contact test interpolates linearly between samples no further apart than 10 ms
+MAX_TIMESTEP_S = 0.008
+MAX_SAMPLE_INTERVAL_S = 0.010
+
+#: settings of ``ArmPhysicsConfig`` that came after runs were begun, at the value every
+#: run before them had (``Run.added_later``: such a run resumes, and a sweep keeps it)
+ADDED_LATER: Mapping[str, object] = MappingProxyType({
+    "physics.timestep_s": None,  # 2026-12-24: the model's 2 ms
+})
+
 SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "prefetch", "keep_only_subset",
                       "simulate_ahead")
 
@@ -111,6 +126,12 @@ class ArmPhysicsConfig:
                                         "as saturated when it fails")
     record_every: int = choice(5, "physics steps (2 ms) between stored trajectory samples: "
                                "10 ms; the contact test interpolates between them")
+    timestep_s: float | None = choice(
+        None, "the time step moves are simulated at [s]; None: the model's 2 ms (models/arm10). "
+        "A speed variant: 0.004 with record_every 2 (samples 8 ms apart) simulates a move in "
+        "half the physics steps; on 400 random moves against 2 ms its trajectory stays within "
+        "0.13 deg, no lower agent's verdict and 1 of 8000 (move, phase) touch verdicts "
+        "change (README)")
     nthread: int = choice(2, "threads a batch of moves runs on: the machine's 2 cores")
     keep_only_subset: bool = choice(
         True, "each generation the cache drops the moves not between two states of the "
@@ -152,6 +173,9 @@ class ArmPhysicsConfig:
                self.feedforward_every_steps) < 1:
             raise ValueError("record_every, nthread, prefetch, check_every_steps and "
                              "feedforward_every_steps must be >= 1")
+        if self.timestep_s is not None and not 0.0 < self.timestep_s <= MAX_TIMESTEP_S:
+            raise ValueError(f"timestep_s must be in (0, {MAX_TIMESTEP_S}] s or None (the "
+                             f"model's), got {self.timestep_s}")
         if self.servo_profile not in ("ramp", "tracking"):
             raise ValueError(f"servo_profile must be 'ramp' or 'tracking', got "
                              f"{self.servo_profile!r}")

@@ -200,6 +200,42 @@ def test_backend_learns_through_the_same_interface(task):
     assert len(task.backend.cache) > 0
 
 
+def test_moves_at_the_coarser_time_step_stay_within_the_lower_agents_tolerance(task):
+    # the speed variant (timestep_s 4 ms, samples 8 ms apart) against the model's 2 ms, on
+    # random moves: the same lower-agent verdicts, trajectories within half the 0.5 deg a
+    # lower agent cannot tell apart, and touch verdicts at least as close to 2 ms as the
+    # calibrated minimal model's 99.3 % (README); samples further apart than 10 ms are
+    # refused
+    from qdsega.tasks.arm.crosscheck import _physics_code, random_pairs, verdicts
+    from qdsega.tasks.arm.task import arm_params
+
+    pairs = random_pairs(np.random.default_rng(5), 40, task)
+    q0 = task.angles(np.array([b for b, _, _ in pairs]))
+    q1 = task.angles(np.array([a for _, a, _ in pairs]))
+    fine = task.backend.simulator.simulate(q0, q1)
+    variant = ArmPhysicsConfig(timestep_s=0.004, record_every=2)
+    simulator = TransitionSimulator(task.backend.model, CFG, variant)
+    assert simulator.batch.dt == 0.004 and task.backend.simulator.batch.dt == 0.002
+    coarse = simulator.simulate(q0, q1)
+    prm, phases = arm_params(CFG), task.evaluation_phases()
+    agree = 0
+    for a, b in zip(fine, coarse, strict=True):
+        assert a.reason == b.reason
+        assert b.times[1] - b.times[0] == pytest.approx(0.008)
+        t = a.times[a.times <= min(a.times[-1], b.times[-1])]
+        worst = max(np.abs(np.interp(t, b.times, b.angles[:, j])
+                           - np.interp(t, a.times, a.angles[:, j])).max() for j in range(10))
+        assert math.degrees(worst) < 0.5 * variant.tolerance_deg
+        touch = [verdicts(lambda p, tr=tr: _physics_code(one_move(tr), p, prm), phases)[0]
+                 for tr in (a, b)]
+        agree += sum(x == y for x, y in zip(*touch, strict=True))
+    assert agree / (len(pairs) * len(phases)) >= 0.993
+    with pytest.raises(ValueError, match="record_every"):
+        TransitionSimulator(task.backend.model, CFG, ArmPhysicsConfig(timestep_s=0.004))
+    with pytest.raises(ValueError, match="timestep_s"):
+        ArmPhysicsConfig(timestep_s=0.0)
+
+
 def test_physics_config_refuses_bad_values():
     from qdsega.tasks.arm.config import ArmPhysicsConfig
 
