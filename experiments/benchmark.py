@@ -110,19 +110,26 @@ def bench_legged(preset: str, seed: int) -> dict:
             "cold_wall_s": round(cold, 2), "warm_wall_s": round(warm, 2), "target_wall_s": 180}
 
 
-def bench_arm_physics(case: str, preset: str, seed: int) -> dict:
+def _overriding(overrides: tuple[str, ...]) -> list[str]:
+    return [arg for o in overrides for arg in ("--override", o)]
+
+
+def bench_arm_physics(case: str, preset: str, seed: int,
+                      overrides: tuple[str, ...] = ()) -> dict:
     argv = ["--case", case, "--preset", preset, "--seed", str(seed), "--backend", "physics",
-            "--quiet"]
+            "--quiet", *_overriding(overrides)]
     return {"benchmark": "arm paper scale, physics backend", "case": case, "preset": preset,
-            "seed": seed, "generations": 50, "trials_per_generation": 1000,
-            **_physics_run(arm, argv), "target_wall_s": 240}
+            "seed": seed, "overrides": list(overrides), "generations": 50,
+            "trials_per_generation": 1000, **_physics_run(arm, argv), "target_wall_s": 240}
 
 
-def bench_legged_physics(preset: str, seed: int) -> dict:
-    argv = ["--preset", preset, "--seed", str(seed), "--backend", "physics", "--quiet"]
+def bench_legged_physics(preset: str, seed: int, overrides: tuple[str, ...] = ()) -> dict:
+    argv = ["--preset", preset, "--seed", str(seed), "--backend", "physics", "--quiet",
+            *_overriding(overrides)]
     return {"benchmark": "legged paper schedule, physics backend", "preset": preset,
-            "seed": seed, "generations": 200, "trials_per_generation": 10_000,
-            **_physics_run(legged, argv), "target_wall_s": 780}
+            "seed": seed, "overrides": list(overrides), "generations": 200,
+            "trials_per_generation": 10_000, **_physics_run(legged, argv),
+            "target_wall_s": 780}
 
 
 def bench_compare_models(robot: str) -> dict:
@@ -198,12 +205,18 @@ def main(argv: list[str] | None = None) -> int:
                    default="paper", help="the experiments' preset (centred: legged only; "
                    "elitist is each robot's own)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--override", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="passed to the arm-physics and legged-physics runs (repeatable), e.g. "
+                        "the arm's speed variant physics.timestep_s=0.004 and "
+                        "physics.record_every=2")
     args = p.parse_args(argv)
     which = [w for w in args.which.split(",") if w]
     known = ("arm", "legged", "physics-rates", "legged-physics-rates", "arm-physics",
              "legged-physics", "compare-arm", "compare-legged", "sweep")
     if not which or any(w not in known for w in which):
         p.error(f"--which takes {', '.join(known)}, got {args.which!r}")
+    if args.override and not any(w.endswith("-physics") for w in which):
+        p.error("--override is for the arm-physics and legged-physics runs: add one to --which")
     if args.preset not in arm.PRESETS and any(w.startswith("arm") for w in which):
         p.error(f"--preset {args.preset} is the legged robot's only: leave arm out of --which")
     result = {"machine": {"cpus": os.cpu_count(), "processor": platform.processor()},
@@ -215,9 +228,11 @@ def main(argv: list[str] | None = None) -> int:
         "physics-rates": ("physics_rates", bench_arm_physics_rates),
         "legged-physics-rates": ("legged_physics_rates", bench_legged_physics_rates),
         "arm-physics": ("arm_physics",
-                        lambda: bench_arm_physics(args.case, args.preset, args.seed)),
+                        lambda: bench_arm_physics(args.case, args.preset, args.seed,
+                                                  tuple(args.override))),
         "legged-physics": ("legged_physics",
-                           lambda: bench_legged_physics(args.preset, args.seed)),
+                           lambda: bench_legged_physics(args.preset, args.seed,
+                                                        tuple(args.override))),
         "sweep": ("sweep", bench_sweep),
         "compare-arm": ("compare_arm", lambda: bench_compare_models("arm")),
         "compare-legged": ("compare_legged", lambda: bench_compare_models("legged")),

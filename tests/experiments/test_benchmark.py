@@ -5,6 +5,7 @@ import numpy as np
 
 from experiments.benchmark import BEFORE, before_and_now
 from experiments.physics_rates import mujoco_timers
+from qdsega.io import read_json
 
 PENDULUM = """
 <mujoco><worldbody><body><joint name="hinge" type="hinge" axis="0 1 0"/>
@@ -40,7 +41,6 @@ def test_each_part_is_reported_and_kept_as_it_ends(tmp_path, monkeypatch, capsys
     import pytest
 
     from experiments import benchmark
-    from qdsega.io import read_json
 
     def failing():
         raise RuntimeError("the machine went away")
@@ -59,3 +59,26 @@ def test_each_part_is_reported_and_kept_as_it_ends(tmp_path, monkeypatch, capsys
     # the file says it was cut short
     assert kept["parts"] == {"asked": ["physics-rates", "legged-physics-rates"],
                              "done": ["physics-rates"]}
+
+
+def test_overrides_reach_the_physics_runs_and_are_recorded(tmp_path, monkeypatch, capsys):
+    import pytest
+
+    from experiments import benchmark
+
+    seen = []
+    monkeypatch.setattr(benchmark, "_physics_run",
+                        lambda module, argv: seen.append(argv) or {"cold_wall_s": 1.0})
+    benchmark.main(["--which", "arm-physics", "--override", "physics.timestep_s=0.004",
+                    "--override", "physics.record_every=2", "--out", str(tmp_path)])
+    assert seen[0][-4:] == ["--override", "physics.timestep_s=0.004",
+                            "--override", "physics.record_every=2"]
+    assert read_json(tmp_path / "benchmark.json")["arm_physics"]["overrides"] == [
+        "physics.timestep_s=0.004", "physics.record_every=2"]
+    # nothing to pass them to: one line, nothing run
+    with pytest.raises(SystemExit) as err:
+        benchmark.main(["--which", "arm", "--override", "physics.timestep_s=0.004",
+                        "--out", str(tmp_path / "none")])
+    assert err.value.code == 2
+    assert "--override" in capsys.readouterr().err.strip().splitlines()[-1]
+    assert len(seen) == 1
