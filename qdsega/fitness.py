@@ -15,10 +15,47 @@ Conventions where the paper is silent (tested in ``tests/test_fitness.py``):
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 def regulate(q: np.ndarray, p: float) -> np.ndarray:
-    """The regulated Q-table Q' of (2) and (3).
+    """The regulated Q-table Q' of (2) and (3), row by row in one compiled pass (the same
+    arithmetic as ``regulate_reference``, so bit for bit its values, in a fraction of the
+    time: the arrays of a masked numpy version were a tenth of a minimal arm run).
+
+    Args:
+        q: ``(n_states, n_actions)`` Q-table (one row per (interior, exterior) state).
+        p: the ratio of reward to penalty, 0 < p < 1.
+    Returns:
+        ``(n_states, n_actions)`` values in [0, 1]: positive Q in (p, 1], negative in [0, p).
+    """
+    q = np.ascontiguousarray(q, dtype=np.float64)
+    out = np.empty_like(q)
+    if q.size:
+        _regulate(q, float(p), out)
+    return out
+
+
+@njit(cache=True)
+def _regulate(q, p, out):
+    for i in range(q.shape[0]):
+        v_max = q[i, 0]
+        v_min = q[i, 0]
+        for j in range(1, q.shape[1]):
+            v_max = max(v_max, q[i, j])
+            v_min = min(v_min, q[i, j])
+        for j in range(q.shape[1]):
+            x = q[i, j]
+            if x > 0.0:  # (2); Q > 0 implies Vmax(s) > 0
+                out[i, j] = (1.0 - p) * (x / v_max) + p
+            elif x < 0.0:  # (3); Q < 0 implies Vmin(s) < 0
+                out[i, j] = (-p) * (x / v_min) + p
+            else:
+                out[i, j] = p
+
+
+def regulate_reference(q: np.ndarray, p: float) -> np.ndarray:
+    """``regulate`` written with numpy's arrays: the definition it is tested against.
 
     Args:
         q: ``(n_states, n_actions)`` Q-table (one row per (interior, exterior) state).
@@ -53,8 +90,17 @@ def prefix_weights(n_states: int, kind: str) -> np.ndarray:
     raise ValueError(f"unknown weight kind {kind!r}")
 
 
-def fit_q(q_regulated: np.ndarray, weights: np.ndarray) -> np.ndarray:
+def fit_q(q_regulated: np.ndarray, weights: np.ndarray, *,
+          common: float | None = None) -> np.ndarray:
     """fit_Q(a_i) of (4): sum_j w_j * (mean of the j largest Q'(., a_i)).
+
+    ``common``: a value many entries share (``fitness`` passes p: every entry of a Q of 0,
+    as of each state not visited, regulates to it). Where at most a tenth of the entries
+    differ from it, only those are sorted, and each column's run of ``common`` is put
+    between its larger and smaller values: the same descending column, summed in the
+    same order as ``fit_q_reference``'s cumulative sum, so bit for bit its values (the
+    paper arm's table has 99 % of its entries at p; sorting all of them was a quarter of a
+    minimal run). Otherwise, and without ``common``, numpy sorts every column, as there.
 
     Args:
         q_regulated: ``(n_states, n_actions)`` regulated table Q'.
@@ -62,6 +108,66 @@ def fit_q(q_regulated: np.ndarray, weights: np.ndarray) -> np.ndarray:
     Returns:
         ``(n_actions,)`` fit_Q.
     """
+    n_states = q_regulated.shape[0]
+    if weights.shape != (n_states,):
+        raise ValueError(f"weights must have shape ({n_states},), got {weights.shape}")
+    q = np.ascontiguousarray(q_regulated, dtype=np.float64)
+    if common is None or q.size == 0 or 10 * np.count_nonzero(q != common) > q.size:
+        return fit_q_reference(q, weights)
+    prefix_means = np.empty_like(q)
+    _prefix_means_around(q, float(common), prefix_means)
+    return weights @ prefix_means
+
+
+@njit(cache=True)
+def _prefix_means_around(q, common, out):
+    # out[k, a]: the mean of the k + 1 largest values of column a, summed high to low as a
+    # cumulative sum of the sorted column does; only the values other than ``common`` are
+    # sorted. Row by row (the table is row-major): each column's other values are gathered
+    # into its own segment of one buffer, larger ones first
+    n, m = q.shape
+    n_above = np.zeros(m, np.int64)
+    n_below = np.zeros(m, np.int64)
+    for k in range(n):
+        for a in range(m):
+            if q[k, a] > common:
+                n_above[a] += 1
+            elif q[k, a] < common:
+                n_below[a] += 1
+    start = np.zeros(m + 1, np.int64)
+    for a in range(m):
+        start[a + 1] = start[a] + n_above[a] + n_below[a]
+    values = np.empty(start[m])
+    fill_above = start[:m].copy()
+    fill_below = start[:m] + n_above
+    for k in range(n):
+        for a in range(m):
+            x = q[k, a]
+            if x > common:
+                values[fill_above[a]] = x
+                fill_above[a] += 1
+            elif x < common:
+                values[fill_below[a]] = x
+                fill_below[a] += 1
+    for a in range(m):  # each part high to low
+        lo, mid, hi = start[a], start[a] + n_above[a], start[a + 1]
+        values[lo:mid] = np.sort(values[lo:mid])[::-1]
+        values[mid:hi] = np.sort(values[mid:hi])[::-1]
+    total = np.zeros(m)
+    for k in range(n):
+        for a in range(m):
+            if k < n_above[a]:
+                x = values[start[a] + k]
+            elif k < n - n_below[a]:
+                x = common
+            else:
+                x = values[start[a] + n_above[a] + k - (n - n_below[a])]
+            total[a] += x
+            out[k, a] = total[a] / (k + 1)
+
+
+def fit_q_reference(q_regulated: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``fit_q`` written with numpy's arrays: the definition it is tested against."""
     n_states = q_regulated.shape[0]
     if weights.shape != (n_states,):
         raise ValueError(f"weights must have shape ({n_states},), got {weights.shape}")
@@ -110,6 +216,6 @@ def fitness(
             raise ValueError("state_mask selects no state")
         q = q[state_mask]
     regulated = regulate(q, p)
-    fq = fit_q(regulated, prefix_weights(q.shape[0], weights))
+    fq = fit_q(regulated, prefix_weights(q.shape[0], weights), common=p)
     fu = fit_u(uses)
     return fq + k_f * fu, fq, fu

@@ -70,7 +70,11 @@ def _refresh_row(q: np.ndarray, s: int, e: int, temperature: float, top: np.ndar
     t = row.max()
     top[s, e] = t
     for i in range(row.shape[0]):
-        weight[s, e, i] = np.exp((row[i] - t) / temperature)
+        # an entry at the row's max weighs exp(0) = 1 exactly: most entries of a young
+        # table are (Q = 0 everywhere in a state not visited), and exp was most of the
+        # cache's making (0.45 s of a minimal arm run)
+        d = row[i] - t
+        weight[s, e, i] = 1.0 if d == 0.0 else np.exp(d / temperature)
 
 
 @njit(cache=True)

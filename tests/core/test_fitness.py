@@ -78,3 +78,30 @@ def test_bad_arguments_are_refused():
         fitness(Q, np.ones(3), p=0.5, k_f=1.0, state_mask=np.zeros(4, bool))
     with pytest.raises(ValueError):
         prefix_weights(3, "nonsense")
+
+
+def test_the_compiled_fitness_is_the_numpy_definition_bit_for_bit():
+    # regulate and fit_q run compiled, fit_q sorting only the entries other than p when at
+    # most a tenth differ from it (a young table: Q = 0 in every state not visited); both
+    # must give numpy's values exactly, on either side of that tenth, with ties, whole
+    # rows at zero or below it, and single rows and columns
+    from qdsega.fitness import fit_q_reference, regulate_reference
+
+    rng = np.random.default_rng(11)
+    for n, m, zero in ((400, 30, 0.99), (400, 30, 0.95), (300, 20, 0.5), (60, 7, 1.0),
+                       (1, 5, 0.0), (7, 1, 0.3), (1, 1, 1.0)):
+        q = np.round(rng.normal(size=(n, m)) * 20, 1)  # ties
+        q[rng.random((n, m)) < zero] = 0.0
+        q[: n // 5] = 0.0
+        q[n // 5: n // 4] = -np.abs(q[n // 5: n // 4])
+        for p in (1.0 / 3.0, 0.5):
+            r = regulate(q, p)
+            np.testing.assert_array_equal(r, regulate_reference(q, p))
+            for kind in ("uniform", "ends"):
+                w = prefix_weights(n, kind)
+                expected = fit_q_reference(r, w)
+                np.testing.assert_array_equal(fit_q(r, w, common=p), expected)
+                np.testing.assert_array_equal(fit_q(r, w), expected)
+            full = fitness(q, np.arange(m), p=p, k_f=5.0)
+            np.testing.assert_array_equal(
+                full[1], fit_q_reference(regulate_reference(q, p), prefix_weights(n, "uniform")))
