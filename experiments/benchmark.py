@@ -114,18 +114,26 @@ def _overriding(overrides: tuple[str, ...]) -> list[str]:
     return [arg for o in overrides for arg in ("--override", o)]
 
 
+def _arm_physics_argv(case: str, preset: str, seed: int, overrides: tuple[str, ...]) -> list:
+    return ["--case", case, "--preset", preset, "--seed", str(seed), "--backend", "physics",
+            "--quiet", *_overriding(overrides)]
+
+
+def _legged_physics_argv(preset: str, seed: int, overrides: tuple[str, ...]) -> list:
+    return ["--preset", preset, "--seed", str(seed), "--backend", "physics", "--quiet",
+            *_overriding(overrides)]
+
+
 def bench_arm_physics(case: str, preset: str, seed: int,
                       overrides: tuple[str, ...] = ()) -> dict:
-    argv = ["--case", case, "--preset", preset, "--seed", str(seed), "--backend", "physics",
-            "--quiet", *_overriding(overrides)]
+    argv = _arm_physics_argv(case, preset, seed, overrides)
     return {"benchmark": "arm paper scale, physics backend", "case": case, "preset": preset,
             "seed": seed, "overrides": list(overrides), "generations": 50,
             "trials_per_generation": 1000, **_physics_run(arm, argv), "target_wall_s": 240}
 
 
 def bench_legged_physics(preset: str, seed: int, overrides: tuple[str, ...] = ()) -> dict:
-    argv = ["--preset", preset, "--seed", str(seed), "--backend", "physics", "--quiet",
-            *_overriding(overrides)]
+    argv = _legged_physics_argv(preset, seed, overrides)
     return {"benchmark": "legged paper schedule, physics backend", "preset": preset,
             "seed": seed, "overrides": list(overrides), "generations": 200,
             "trials_per_generation": 10_000, **_physics_run(legged, argv),
@@ -219,6 +227,19 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--override is for the arm-physics and legged-physics runs: add one to --which")
     if args.preset not in arm.PRESETS and any(w.startswith("arm") for w in which):
         p.error(f"--preset {args.preset} is the legged robot's only: leave arm out of --which")
+    # each physics run's settings as its own command line reads them, before anything
+    # runs: an override the second run refuses must not cost the first run's minutes
+    for part, module, run_argv in (
+            ("arm-physics", arm, lambda: _arm_physics_argv(args.case, args.preset, args.seed,
+                                                           tuple(args.override))),
+            ("legged-physics", legged, lambda: _legged_physics_argv(args.preset, args.seed,
+                                                                    tuple(args.override)))):
+        if part in which and args.override:
+            try:
+                module.config_from_args(module.parser().parse_args(
+                    [*run_argv(), "--out", str(args.out / "unused")]))
+            except (ValueError, SystemExit) as err:
+                p.error(f"--override for {part}: {err}")
     result = {"machine": {"cpus": os.cpu_count(), "processor": platform.processor()},
               "versions": versions()}
     args.out.mkdir(parents=True, exist_ok=True)
@@ -260,7 +281,10 @@ def before_and_now(result: dict) -> str:
     lines = ["| benchmark | figure | before | now | target |", "| --- | --- | --- | --- | --- |"]
     for (name, field), (before, target) in BEFORE.items():
         if name in result and field in result[name]:
-            lines.append(f"| {result[name]['benchmark']} | {field} | "
+            # a variant's figure is not the default's: its overrides stand in the row
+            label = result[name]["benchmark"] + "".join(
+                f" --override {o}" for o in result[name].get("overrides", ()))
+            lines.append(f"| {label} | {field} | "
                          f"{'-' if before is None else before} | {result[name][field]} | "
                          f"{'-' if target is None else target} |")
     return "\n".join(lines)

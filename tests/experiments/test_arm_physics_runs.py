@@ -160,9 +160,32 @@ def test_a_run_begun_before_the_time_step_setting_resumes_at_the_models_step(tmp
     before.run(stop_after=1, quiet=True)
     assert "timestep_s" not in read_json(out / "config.json")["physics"]
     with pytest.raises(SystemExit) as err:
-        exp.main([*args, "--resume", "--override", "physics.timestep_s=0.004",
-                  "--override", "physics.record_every=2"])
+        exp.main([*args, "--resume", "--override", "physics.timestep_s=0.001"])
     assert err.value.code == 2
     assert "another configuration" in capsys.readouterr().err
     assert exp.main([*args, "--resume"]) == 0
     assert len(read_csv(out / "metrics.csv")) == 3
+
+
+def test_from_takes_a_physics_source_begun_before_the_time_step_setting(tmp_path):
+    # --from compares the two records before the change: a source without
+    # physics.timestep_s (ADDED_LATER) is the same run at the model's 2 ms, not another
+    from qdsega.io import read_npz, write_json, write_npz
+    from qdsega.rundir import config_digest
+
+    small = ["--seed", "0", "--trials", "5", "--generations-before", "2",
+             "--generations-after", "1", "--backend", "physics", "--quiet"]
+    goal = tmp_path / "goal"
+    assert exp.main(["--case", "goal", *small, "--out", str(goal)]) == 0
+    record = read_json(goal / "config.json")
+    assert record["physics"].pop("timestep_s") is None
+    write_json(goal / "config.json", record)
+    for name in ("checkpoint.npz", "checkpoint-gen002.npz"):
+        arrays = read_npz(goal / name)
+        arrays["config_digest"] = np.array(config_digest(record))
+        write_npz(goal / name, arrays)
+    orbit = ["--case", "orbit", *small]
+    assert exp.main([*orbit, "--out", str(tmp_path / "from"), "--from", str(goal)]) == 0
+    with pytest.raises(SystemExit):  # at another step it is another run
+        exp.main([*orbit, "--out", str(tmp_path / "other"), "--from", str(goal),
+                  "--override", "physics.timestep_s=0.001"])

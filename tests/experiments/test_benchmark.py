@@ -81,4 +81,15 @@ def test_overrides_reach_the_physics_runs_and_are_recorded(tmp_path, monkeypatch
                         "--out", str(tmp_path / "none")])
     assert err.value.code == 2
     assert "--override" in capsys.readouterr().err.strip().splitlines()[-1]
-    assert len(seen) == 1
+    # a setting one of the runs asked for does not have: refused before either runs
+    with pytest.raises(SystemExit) as err:
+        benchmark.main(["--which", "arm-physics,legged-physics", "--override",
+                        "physics.timestep_s=0.004", "--out", str(tmp_path / "both")])
+    assert err.value.code == 2
+    assert "legged-physics" in capsys.readouterr().err.strip().splitlines()[-1]
+    assert len(seen) == 1 and not (tmp_path / "both").exists()
+    # the variant's row says it is one
+    row = [line for line in before_and_now(read_json(tmp_path / "benchmark.json")).splitlines()
+           if "cold_wall_s" in line]
+    assert row == ["| arm paper scale, physics backend --override physics.timestep_s=0.004 "
+                   "--override physics.record_every=2 | cold_wall_s | 506.0 | 1.0 | 240.0 |"]

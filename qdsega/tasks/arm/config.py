@@ -87,15 +87,12 @@ class ArmConfig:
         return self.obstacle_direction * 2.0 * math.pi / self.obstacle_period_s
 
 
-#: fields of ``ArmPhysicsConfig`` that change how fast a run goes and nothing it computes
-#: (each tested: threads and the check interval leave a move the same, the prefetch and the
-#: look-ahead only simulate moves earlier, keep_only_subset drops moves that are simulated
-#: again exactly):
-#: a run resumes under other values of them (``Run.speed_only``)
 #: the coarsest time step and sample interval a move may be simulated and stored at [s]:
-#: the servos' period is 2 pi sqrt(I / kp) = 23 ms at the last joint (I = 0.0104 kg m^2,
-#: kp = 800), explicit in the stiffness, so the step stays well under a third of it; the
-#: contact test interpolates linearly between samples no further apart than 10 ms
+#: the servos are overdamped (damping ratio kv / (2 sqrt(kp I)) = 5.2 at the last joint,
+#: I = 0.0104 kg m^2; undamped period 23 ms) and ``implicitfast`` integrates their damping
+#: implicitly, so 8 ms stays stable (measured: 3 of 8000 touch verdicts change against 2 ms,
+#: README); the contact test interpolates linearly between samples no further apart than
+#: 10 ms
 MAX_TIMESTEP_S = 0.008
 MAX_SAMPLE_INTERVAL_S = 0.010
 
@@ -105,6 +102,11 @@ ADDED_LATER: Mapping[str, object] = MappingProxyType({
     "physics.timestep_s": None,  # 2026-12-24: the model's 2 ms
 })
 
+#: fields of ``ArmPhysicsConfig`` that change how fast a run goes and nothing it computes
+#: (each tested: threads and the check interval leave a move the same, the prefetch and the
+#: look-ahead only simulate moves earlier, keep_only_subset drops moves that are simulated
+#: again exactly):
+#: a run resumes under other values of them (``Run.speed_only``)
 SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "prefetch", "keep_only_subset",
                       "simulate_ahead")
 
@@ -124,21 +126,22 @@ class ArmPhysicsConfig:
         "settling (<= 0.17 s) fits, so the second stage (to the timeout) is rarely needed")
     saturation_fraction: float = choice(0.99, "a servo at >= 99 % of its force range counts "
                                         "as saturated when it fails")
-    record_every: int = choice(5, "physics steps (2 ms) between stored trajectory samples: "
-                               "10 ms; the contact test interpolates between them")
+    record_every: int = choice(5, "physics steps (2 ms at the model's step) between stored "
+                               "trajectory samples: 10 ms; the contact test interpolates "
+                               "between them")
     timestep_s: float | None = choice(
         None, "the time step moves are simulated at [s]; None: the model's 2 ms (models/arm10). "
         "A speed variant: 0.004 with record_every 2 (samples 8 ms apart) simulates a move in "
         "half the physics steps; on 400 random moves against 2 ms its trajectory stays within "
         "0.13 deg, no lower agent's verdict and 1 of 8000 (move, phase) touch verdicts "
-        "change (README)")
+        "change (README); measured under the 'ramp' servo profile only")
     nthread: int = choice(2, "threads a batch of moves runs on: the machine's 2 cores")
     keep_only_subset: bool = choice(
         True, "each generation the cache drops the moves not between two states of the "
         "closed subset: memory stays bounded (1.6 GB of moves by generation 50 without); "
         "exact: a dropped move simulated again is the same (tested)")
     check_every_steps: int = choice(
-        25, "physics steps (50 ms) between checks of whether a move has arrived; results "
+        25, "physics steps (50 ms at 2 ms) between checks of whether a move has arrived; results "
         "do not depend on it (tested)")
     prefetch: int = choice(
         1, "moves simulated when a trial meets a missing one: it and the state's next missing "
@@ -176,6 +179,9 @@ class ArmPhysicsConfig:
         if self.timestep_s is not None and not 0.0 < self.timestep_s <= MAX_TIMESTEP_S:
             raise ValueError(f"timestep_s must be in (0, {MAX_TIMESTEP_S}] s or None (the "
                              f"model's), got {self.timestep_s}")
+        if self.timestep_s is not None and self.servo_profile != "ramp":
+            raise ValueError("timestep_s is measured under servo_profile 'ramp' only (the "
+                             "tracking feedforward is timed in physics steps): leave it None")
         if self.servo_profile not in ("ramp", "tracking"):
             raise ValueError(f"servo_profile must be 'ramp' or 'tracking', got "
                              f"{self.servo_profile!r}")

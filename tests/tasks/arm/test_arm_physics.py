@@ -215,7 +215,9 @@ def test_moves_at_the_coarser_time_step_stay_within_the_lower_agents_tolerance(t
     fine = task.backend.simulator.simulate(q0, q1)
     variant = ArmPhysicsConfig(timestep_s=0.004, record_every=2)
     simulator = TransitionSimulator(task.backend.model, CFG, variant)
+    # the simulator's own copy of the model, not the backend's (drawn, replayed at 2 ms)
     assert simulator.batch.dt == 0.004 and task.backend.simulator.batch.dt == 0.002
+    assert task.backend.model.opt.timestep == 0.002
     coarse = simulator.simulate(q0, q1)
     prm, phases = arm_params(CFG), task.evaluation_phases()
     agree = 0
@@ -234,6 +236,8 @@ def test_moves_at_the_coarser_time_step_stay_within_the_lower_agents_tolerance(t
         TransitionSimulator(task.backend.model, CFG, ArmPhysicsConfig(timestep_s=0.004))
     with pytest.raises(ValueError, match="timestep_s"):
         ArmPhysicsConfig(timestep_s=0.0)
+    with pytest.raises(ValueError, match="'ramp' only"):  # not measured under tracking
+        ArmPhysicsConfig(timestep_s=0.004, record_every=2, servo_profile="tracking")
 
 
 def test_physics_config_refuses_bad_values():
