@@ -55,14 +55,8 @@ def _regulate(q, p, out):
 
 
 def regulate_reference(q: np.ndarray, p: float) -> np.ndarray:
-    """``regulate`` written with numpy's arrays: the definition it is tested against.
-
-    Args:
-        q: ``(n_states, n_actions)`` Q-table (one row per (interior, exterior) state).
-        p: the ratio of reward to penalty, 0 < p < 1.
-    Returns:
-        ``(n_states, n_actions)`` values in [0, 1]: positive Q in (p, 1], negative in [0, p).
-    """
+    """``regulate`` written with numpy's arrays (same arguments and values): the definition
+    it is tested against."""
     q = np.asarray(q, dtype=np.float64)
     v_max = q.max(axis=1, keepdims=True)
     v_min = q.min(axis=1, keepdims=True)
@@ -112,10 +106,10 @@ def fit_q(q_regulated: np.ndarray, weights: np.ndarray, *,
     if weights.shape != (n_states,):
         raise ValueError(f"weights must have shape ({n_states},), got {weights.shape}")
     q = np.ascontiguousarray(q_regulated, dtype=np.float64)
-    if common is None or q.size == 0 or 10 * np.count_nonzero(q != common) > q.size:
-        return fit_q_reference(q, weights)
     prefix_means = np.empty_like(q)
-    _prefix_means_around(q, float(common), prefix_means)
+    if common is None or q.size == 0 or not _prefix_means_around(q, float(common),
+                                                                  prefix_means):
+        return fit_q_reference(q, weights)
     return weights @ prefix_means
 
 
@@ -124,7 +118,8 @@ def _prefix_means_around(q, common, out):
     # out[k, a]: the mean of the k + 1 largest values of column a, summed high to low as a
     # cumulative sum of the sorted column does; only the values other than ``common`` are
     # sorted. Row by row (the table is row-major): each column's other values are gathered
-    # into its own segment of one buffer, larger ones first
+    # into its own segment of one buffer, larger ones first. False, with ``out`` untouched,
+    # where more than a tenth of the entries differ from ``common`` (numpy sorts faster)
     n, m = q.shape
     n_above = np.zeros(m, np.int64)
     n_below = np.zeros(m, np.int64)
@@ -137,6 +132,8 @@ def _prefix_means_around(q, common, out):
     start = np.zeros(m + 1, np.int64)
     for a in range(m):
         start[a + 1] = start[a] + n_above[a] + n_below[a]
+    if 10 * start[m] > n * m:
+        return False
     values = np.empty(start[m])
     fill_above = start[:m].copy()
     fill_below = start[:m] + n_above
@@ -164,6 +161,7 @@ def _prefix_means_around(q, common, out):
                 x = values[start[a] + n_above[a] + k - (n - n_below[a])]
             total[a] += x
             out[k, a] = total[a] / (k + 1)
+    return True
 
 
 def fit_q_reference(q_regulated: np.ndarray, weights: np.ndarray) -> np.ndarray:

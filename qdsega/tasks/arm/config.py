@@ -169,6 +169,16 @@ class ArmPhysicsConfig:
         "evaluated every 10 physics steps (20 ms: the pose turns <= 1.2 deg) and "
         "interpolated; every step cost twice the move's simulation, the table is the same")
 
+    def check_sample_interval(self, model_timestep_s: float) -> None:
+        """Refuses stored samples further apart than ``MAX_SAMPLE_INTERVAL_S`` at a step of
+        ``model_timestep_s`` (the model's, where ``timestep_s`` is None)."""
+        step = self.timestep_s if self.timestep_s is not None else model_timestep_s
+        if step * self.record_every > MAX_SAMPLE_INTERVAL_S + 1e-12:
+            raise ValueError(f"moves would be stored every {step * self.record_every * 1e3:g} "
+                             f"ms (time step {step * 1e3:g} ms x record_every "
+                             f"{self.record_every}); the contact test needs samples at most "
+                             f"{MAX_SAMPLE_INTERVAL_S * 1e3:g} ms apart: lower record_every")
+
     def __post_init__(self) -> None:
         if self.tolerance_deg <= 0 or self.velocity_tolerance <= 0 or self.settle_timeout_s <= 0:
             raise ValueError("tolerances and the timeout must be > 0")

@@ -45,12 +45,7 @@ from qdsega.sim.cache import TransitionCache, state_keys, transition_key
 from qdsega.sim.models import compile_mjcf, load_mjcf, mjcf_digest
 from qdsega.sim.rollout import BatchRollout, Progress, saturated
 from qdsega.subset import ClosedSubset
-from qdsega.tasks.arm.config import (
-    MAX_SAMPLE_INTERVAL_S,
-    MINIMAL_MODELS,
-    ArmConfig,
-    ArmPhysicsConfig,
-)
+from qdsega.tasks.arm.config import MINIMAL_MODELS, ArmConfig, ArmPhysicsConfig
 from qdsega.tasks.arm.contact import (
     MET_GOAL,
     MET_NOTHING,
@@ -116,15 +111,10 @@ class TransitionSimulator:
     def __init__(self, model: mujoco.MjModel, arm: ArmConfig, config: ArmPhysicsConfig) -> None:
         # the moves are simulated with the arm alone: the obstacle's geom does not collide
         # here (its first touch ends a trial and is found by the trial loop, see above)
+        config.check_sample_interval(model.opt.timestep)
         model = copy.copy(model)
         if config.timestep_s is not None:
             model.opt.timestep = config.timestep_s
-        interval = model.opt.timestep * config.record_every
-        if interval > MAX_SAMPLE_INTERVAL_S + 1e-12:
-            raise ValueError(f"moves would be stored every {interval * 1e3:g} ms (time step "
-                             f"{model.opt.timestep * 1e3:g} ms x record_every "
-                             f"{config.record_every}); the contact test needs samples at most "
-                             f"{MAX_SAMPLE_INTERVAL_S * 1e3:g} ms apart: lower record_every")
         obstacle = model.geom("obstacle").id
         model.geom_contype[obstacle] = 0
         model.geom_conaffinity[obstacle] = 0
