@@ -50,9 +50,15 @@ def saved_policies(runs: list[Path]) -> list[dict[str, Any]]:
                                     "actions": ck_data["mem_actions"], "q": ck_data["mem_q"]})
         for gen, pol in sorted(found.items()):
             section = "arm_before" if gen <= exp["generations_before"] else "arm_after"
+            # a physics run is judged on the physics it learned on (its time step, its
+            # servo profile), a minimal run on the comparison's
+            learned_physics = (from_record(ArmPhysicsConfig, config["physics"], known_only=True)
+                               if exp["backend"] == "physics" and "physics" in config else None)
             out.append({"run": run, "generation": gen, "backend": exp["backend"],
                         "preset": config["preset"]["name"], "case": exp["case"],
-                        "arm": arm_config(config[section]), **pol})
+                        "arm": arm_config(config[section]), "physics": learned_physics,
+                        "max_steps": config["qdsega"]["max_steps_per_trial"],
+                        **pol})
     return out
 
 
@@ -69,20 +75,25 @@ def episode_pairs(runs: list[Path]) -> list[tuple]:
 
 def transfer_rows(policies: list[dict[str, Any]], fit: dict[str, float],
                   physics: ArmPhysicsConfig) -> list[dict[str, Any]]:
-    """Each saved policy's greedy success over the 20 obstacle phases on every backend."""
+    """Each saved policy's greedy success over the 20 obstacle phases on every backend: on
+    physics with the run's own physics settings where it learned on physics (its
+    ``physics.timestep_s`` among them), else with ``physics``."""
     out = []
     for pol in policies:
-        steps = PRESETS[pol["preset"]].qdsega.max_steps_per_trial
+        steps = pol["max_steps"]  # the run's (its preset's name may carry overrides)
+        on_physics = pol.get("physics") or physics
         tasks = {"minimal": ArmTask.minimal(pol["arm"], evaluation_steps=steps),
                  "minimal_calibrated": ArmTask.minimal(calibrated(pol["arm"], fit),
                                                        evaluation_steps=steps),
-                 "physics": ArmTask.physics(pol["arm"], physics, evaluation_steps=steps)}
+                 "physics": ArmTask.physics(pol["arm"], on_physics, evaluation_steps=steps)}
         for name, task in tasks.items():
             subset = policy_subset(pol["states"], pol["actions"], task)
             episodes, _ = task.greedy_episodes(subset, pol["q"])
             out.append({"run": pol["run"].name, "case": pol["case"], "preset": pol["preset"],
                         "learned_on": pol["backend"], "generation": pol["generation"],
                         "evaluated_on": name, "policy": "Q-table (closed loop)",
+                        "physics_timestep_s": (on_physics.timestep_s if name == "physics"
+                                               else None),
                         "greedy_success_rate": float(np.mean(
                             [e.outcome == Outcome.GOAL for e in episodes]))})
     return out

@@ -100,6 +100,24 @@ def test_arm_comparison_carries_a_kept_q_table_to_both_backends(tmp_path):
     assert summary["servo_profile"] == "ramp" and max(summary["servo_tracking"]["lag_deg"]) > 2
 
 
+def test_a_physics_policy_is_judged_on_the_physics_it_learned_on(tmp_path):
+    # learned at the 4 ms variant: carried to physics at 4 ms, not the model's 2 ms, and its
+    # preset's name (which carries the overrides) is no preset's
+    run = tmp_path / "arm"
+    arm_exp.main(["--case", "goal", "--backend", "physics", "--preset", "selective", "--seed",
+                  "1", "--trials", "10", "--generations-before", "1", "--generations-after",
+                  "1", "--override", "physics.timestep_s=0.004", "--override",
+                  "physics.record_every=2", "--quiet", "--out", str(run)])
+    out = tmp_path / "cmp"
+    assert exp.main(["--robot", "arm", "--random", "4", "--runs", str(run), "--quiet",
+                     "--out", str(out)]) == 0
+    moved = [r for r in read_csv(out / "transfer.csv") if r["evaluated_on"] == "physics"]
+    assert moved and {r["physics_timestep_s"] for r in moved} == {"0.004"}
+    last = read_csv(run / "metrics.csv")[-1]
+    kept = [r for r in moved if int(r["generation"]) == int(last["generation"])]
+    assert float(kept[0]["greedy_success_rate"]) == float(last["greedy_success_rate"])
+
+
 def test_a_stopped_runs_kept_table_is_named_by_its_own_generation(tmp_path):
     from experiments.compare_arm import saved_policies
 
