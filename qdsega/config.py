@@ -96,12 +96,15 @@ class QDSEGAConfig:
         "kept value of the state (optimism: under a learned table a new action at q_init is "
         "almost never chosen by the Boltzmann roulette, so the GA could never judge it)",
     )
-    new_state_q: Literal["q_init", "table_max"] = choice(
+    new_state_q: Literal["q_init", "table_max", "exterior_max"] = choice(
         "q_init",
         "with keep_q, the Q of every action in an interior state new to the table: "
         "'q_init', or 'table_max' = the best kept value anywhere (optimism: a new action "
         "leads to a new state, whose row at q_init makes the way through it look worse than "
-        "any learned path, so the learning never explores past it)",
+        "any learned path, so the learning never explores past it), or 'exterior_max' = "
+        "the best kept value in the same exterior state, one per exterior state (where the "
+        "values of exterior states differ by a potential, as under the legged heading term, "
+        "the best of a far one would make every new state look better than any path)",
     )
     p: float = choice(0.5, "task sets it: Q' in [p, 1] for Q >= 0 and [0, p) for Q < 0, (2)(3)")
     k_f: float = choice(
@@ -139,11 +142,12 @@ class QDSEGAConfig:
         if self.new_action_q not in ("q_init", "state_max"):
             raise ValueError(f"new_action_q must be 'q_init' or 'state_max', got "
                              f"{self.new_action_q!r}")
-        if self.new_state_q not in ("q_init", "table_max"):
-            raise ValueError(f"new_state_q must be 'q_init' or 'table_max', got "
-                             f"{self.new_state_q!r}")
-        if self.new_state_q == "table_max" and not self.keep_q:
-            raise ValueError("new_state_q='table_max' needs keep_q (there is no kept table)")
+        if self.new_state_q not in ("q_init", "table_max", "exterior_max"):
+            raise ValueError(f"new_state_q must be 'q_init', 'table_max' or 'exterior_max', "
+                             f"got {self.new_state_q!r}")
+        if self.new_state_q != "q_init" and not self.keep_q:
+            raise ValueError(f"new_state_q={self.new_state_q!r} needs keep_q (there is no "
+                             f"kept table)")
         if self.fitness_states not in ("all", "visited"):
             raise ValueError(f"fitness_states must be 'all' or 'visited', got "
                              f"{self.fitness_states!r}")

@@ -101,7 +101,7 @@ def carry_table(
     new_actions: np.ndarray,
     fill: float,
     new_actions_from_state_max: bool = False,
-    new_states_fill: float | None = None,
+    new_states_fill: float | np.ndarray | None = None,
 ) -> np.ndarray:
     """Re-index a ``(n_states, n_exterior, n_actions)`` table onto a new subset.
 
@@ -109,8 +109,9 @@ def carry_table(
     value; all others are ``fill``, except that with ``new_actions_from_state_max`` the
     entries of actions new to the table start at the best kept value of their state
     (states with nothing kept stay at ``fill``), and with ``new_states_fill`` every entry
-    of an interior state new to the table starts at that value. Used to keep the Q-table
-    between generations.
+    of an interior state new to the table starts at that value (a number, or one number
+    per exterior state: shape ``(n_exterior,)``). Used to keep the Q-table between
+    generations.
     """
     n_ext = old_table.shape[1]
     out = np.full((new_states.shape[0], n_ext, new_actions.shape[0]), fill, dtype=old_table.dtype)
@@ -126,5 +127,11 @@ def carry_table(
     if new_states_fill is not None:
         unseen = np.ones(new_states.shape[0], dtype=bool)
         unseen[new_s] = False
-        out[unseen] = new_states_fill
+        per_exterior = np.asarray(new_states_fill, dtype=out.dtype)
+        if per_exterior.ndim == 1:  # (n_ext,) -> (n_ext, 1): along the exterior axis
+            if per_exterior.shape[0] != n_ext:
+                raise ValueError(f"new_states_fill has {per_exterior.shape[0]} values for "
+                                 f"{n_ext} exterior states")
+            per_exterior = per_exterior[:, None]
+        out[unseen] = per_exterior
     return out

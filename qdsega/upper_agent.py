@@ -65,6 +65,18 @@ class Generation:
         return f
 
 
+def new_state_values(rule: str, kept: np.ndarray) -> float | np.ndarray | None:
+    """The Q of an interior state new to the table under ``QDSEGAConfig.new_state_q``
+    (``carry_table``'s ``new_states_fill``) from the kept ``(n_states, n_exterior,
+    n_actions)`` table: None for ``q_init`` (or nothing kept), its max for ``table_max``,
+    ``(n_exterior,)`` maxima for ``exterior_max``."""
+    if rule == "q_init" or kept.size == 0:
+        return None
+    if rule == "table_max":
+        return float(kept.max())
+    return kept.max(axis=(0, 2))
+
+
 def learn_generation(
     task: Task,
     population: np.ndarray,
@@ -87,11 +99,10 @@ def learn_generation(
     subset = build_closed_subset(population, task.initial_state, task.reach)
     shape = (subset.n_states, task.n_exterior, subset.n_actions)
     if config.keep_q and memory is not None:
-        optimistic = config.new_state_q == "table_max" and memory.q.size > 0
         q = carry_table(memory.states, memory.actions, memory.q, subset.states, subset.actions,
                         fill=config.q_init,
                         new_actions_from_state_max=config.new_action_q == "state_max",
-                        new_states_fill=float(memory.q.max()) if optimistic else None)
+                        new_states_fill=new_state_values(config.new_state_q, memory.q))
         old_visits = np.zeros(shape[:2], dtype=np.int64)
         new_s, old_s = match_rows(memory.states, subset.states)
         old_visits[new_s] = memory.visits[old_s]

@@ -1,6 +1,7 @@
 """Action set and closed subset (2.4, 2.7), and carrying the Q-table over."""
 
 import numpy as np
+import pytest
 
 from qdsega.subset import build_closed_subset, carry_table
 
@@ -73,3 +74,27 @@ def test_new_states_can_start_at_the_best_kept_value():
     plain = carry_table(old_states, old_actions, old, new_states, new_actions, fill=0.0,
                         new_actions_from_state_max=True)
     np.testing.assert_array_equal(plain[1], np.zeros((2, 2)))
+
+
+def test_new_states_can_start_at_the_best_kept_value_of_their_exterior_state():
+    """new_state_q='exterior_max': a new state's row of each exterior state starts at the
+    best value kept in that exterior state, not the table's best (the heading term makes a
+    far-turned exterior state's values higher by its potential; issue 12)."""
+    from qdsega.upper_agent import new_state_values
+
+    old_states = np.array([[0], [1]])
+    old_actions = np.array([[1], [2]])
+    old = np.array([[[1.0, 5.0], [2.0, -4.0]], [[-3.0, 7.5], [0.5, 0.25]]])  # (2, 2 ext, 2)
+    fill = new_state_values("exterior_max", old)
+    np.testing.assert_array_equal(fill, [7.5, 2.0])
+    assert new_state_values("table_max", old) == 7.5
+    assert new_state_values("q_init", old) is None
+    assert new_state_values("exterior_max", np.zeros((0, 2, 0))) is None
+    out = carry_table(old_states, old_actions, old, np.array([[0], [9], [1]]),
+                      np.array([[2], [8]]), fill=0.0, new_actions_from_state_max=True,
+                      new_states_fill=fill)
+    np.testing.assert_array_equal(out[1], [[7.5, 7.5], [2.0, 2.0]])
+    np.testing.assert_array_equal(out[0], [[5.0, 5.0], [-4.0, -4.0]])  # kept: untouched
+    with pytest.raises(ValueError, match="3 values for 2 exterior"):
+        carry_table(old_states, old_actions, old, np.array([[9]]), old_actions, fill=0.0,
+                    new_states_fill=np.zeros(3))
