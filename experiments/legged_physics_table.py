@@ -6,13 +6,15 @@
 One row a run (finished or not), from its ``config.json`` and ``metrics.csv`` alone: the
 greedy gait's ratio (the continuous run's distance a step over the body's reference) at the
 last generation before the failure, the first after it and the last, the mean of the last
-ten, the heading after the trial and the learning trials' tumble rate at the last, and how
-many generations from 50 on the cached and continuous runs agree (``cache_agrees``). The
+ten, the heading after the trial before the failure and at the last, the learning trials'
+tumble rate at the last, and how many generations from 50 on the cached and continuous runs
+agree (``cache_agrees``), the misses split into stops of the continuous run the cache did
+not see (``misses_unseen_stop``) and the 5 % distance rule (``misses_distance``). The
 ratios are over the reference each run recorded; with ``--references`` (a table of
 ``experiments.legged_references``) also over that table's, for runs that divided by an
 older one: learning does not depend on the reference, so the ratio converts exactly. The
-target column is issue 12's: >= 0.8 before and at the end, and |heading| <= 10 deg at the
-end. Prints a Markdown table; ``--out FILE`` also writes it as CSV.
+target column is issue 12's: >= 0.8 before and at the end, and |heading| <= 10 deg at
+both. Prints a Markdown table; ``--out FILE`` also writes it as CSV.
 """
 
 from __future__ import annotations
@@ -110,6 +112,11 @@ def run_row(run: Path, references: References | None = None) -> dict[str, Any]:
         return float(r["distance_per_step"]) / optimum
 
     agreeing = [int(r["cache_agrees"]) for g, r in rows.items() if g >= AGREE_FROM]
+    # a miss is either a stop of the continuous run where the cached chain walks on (a
+    # tumble the cache did not see) or, both walking or both stopping, the distance rule
+    unseen = sum(1 for g, r in rows.items() if g >= AGREE_FROM and not int(r["cache_agrees"])
+                 and int(float(r.get("greedy_tumbled", 0) or 0))
+                 and not int(float(r.get("cached_greedy_tumbled", 0) or 0)))
     window = [g for g in rows if g > max(before if last > before else 0, last - 10)]
     out: dict[str, Any] = {
         "run": str(run), "preset": exp.get("preset", ""), "seed": config["seed"],
@@ -117,10 +124,14 @@ def run_row(run: Path, references: References | None = None) -> dict[str, Any]:
         "last_generation": last,
         "ratio_before": ratio(before), "ratio_after": ratio(before + 1), "ratio_last": ratio(last),
         "ratio_last_10": float(np.mean([ratio(g) for g in window])),
+        "heading_before_deg": float(rows[before]["heading_deg"]) if before in rows
+        else float("nan"),
         "heading_last_deg": float(rows[last]["heading_deg"]),
         "tumble_rate_last": float(rows[last]["tumble_rate"]),
         "agree_from_50": f"{sum(agreeing)} of {len(agreeing)}",
         "agree_fraction": sum(agreeing) / len(agreeing) if agreeing else float("nan"),
+        "misses_unseen_stop": unseen,
+        "misses_distance": len(agreeing) - sum(agreeing) - unseen,
     }
     if references is not None:
         _check_measured_alike(run, config, references)
@@ -140,6 +151,7 @@ def run_row(run: Path, references: References | None = None) -> dict[str, Any]:
     finished = last >= before + int(exp["generations_after"])
     out["target_met"] = bool(finished and out[f"ratio_before{suffix}"] >= TARGET_RATIO
                              and out[f"ratio_last{suffix}"] >= TARGET_RATIO
+                             and abs(out["heading_before_deg"]) <= TARGET_HEADING_DEG
                              and abs(out["heading_last_deg"]) <= TARGET_HEADING_DEG)
     return out
 

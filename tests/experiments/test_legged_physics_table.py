@@ -19,8 +19,8 @@ def broken_distance(g: int, start: float) -> float:
     return start + 0.00005 * (g - BEFORE)  # start + 0.005 at 200
 
 
-def make_run(path, *, broken_start=0.030, heading_last=-5.0, disagree=(), last=200,
-             backend="physics"):
+def make_run(path, *, broken_start=0.030, heading_last=-5.0, heading_before=3.0,
+             disagree=(), unseen=(), last=200, backend="physics"):
     path.mkdir()
     write_json(path / "config.json", {
         "experiment": "legged_leg_failure", "seed": 7, "qdsega": {"max_steps_per_trial": 30},
@@ -35,8 +35,11 @@ def make_run(path, *, broken_start=0.030, heading_last=-5.0, disagree=(), last=2
                      "distance_per_step": intact_distance(g) if intact
                      else broken_distance(g, broken_start),
                      "optimal_distance_per_step": INTACT_REF if intact else BROKEN_REF,
-                     "heading_deg": heading_last if g == last else 0.0,
-                     "tumble_rate": 0.25, "cache_agrees": int(g not in disagree)})
+                     "heading_deg": heading_last if g == last
+                     else heading_before if g == BEFORE else 0.0,
+                     "tumble_rate": 0.25, "cache_agrees": int(g not in disagree),
+                     # an unseen stop: the continuous run tumbles, the cached chain walks
+                     "greedy_tumbled": int(g in unseen), "cached_greedy_tumbled": 0})
     write_csv(path / "metrics.csv", rows)
     return path
 
@@ -50,15 +53,17 @@ def references(path, **physics):
 
 
 def test_a_runs_row_holds_issue_12s_numbers(tmp_path):
-    run = make_run(tmp_path / "run", disagree=(10, 60, 150))
+    run = make_run(tmp_path / "run", disagree=(10, 60, 150, 170), unseen=(10, 150))
     row = exp.run_row(run)
     assert row["ratio_before"] == pytest.approx(0.042 / INTACT_REF)
     assert row["ratio_after"] == pytest.approx(0.03005 / BROKEN_REF)
     assert row["ratio_last"] == pytest.approx(0.035 / BROKEN_REF)
     # generations 191-200: 0.030 + 0.00005 x 95.5 on average
     assert row["ratio_last_10"] == pytest.approx(0.034775 / BROKEN_REF)
-    assert row["agree_from_50"] == "149 of 151"  # generation 10 is before 50
-    assert row["heading_last_deg"] == -5.0 and row["target_met"]
+    assert row["agree_from_50"] == "148 of 151"  # generation 10 is before 50
+    assert (row["misses_unseen_stop"], row["misses_distance"]) == (1, 2)
+    assert row["heading_before_deg"] == 3.0 and row["heading_last_deg"] == -5.0
+    assert row["target_met"]
     # over other references (the same rules but the search's settings): the distances
     # are the same, the ratios scale
     today = exp.run_row(run, exp.read_references(references(tmp_path / "refs.json")))
@@ -80,8 +85,8 @@ def test_settings_of_speed_alone_do_not_stop_a_conversion(tmp_path):
     assert exp.run_row(run, refs)["ratio_before_today"] == pytest.approx(0.042 / 0.060)
 
 
-@pytest.mark.parametrize("kwargs", [{"heading_last": 12.0}, {"broken_start": 0.026},
-                                    {"last": 150}])
+@pytest.mark.parametrize("kwargs", [{"heading_last": 12.0}, {"heading_before": -11.0},
+                                    {"broken_start": 0.026}, {"last": 150}])
 def test_the_target_needs_the_ratio_the_heading_and_a_finished_run(tmp_path, kwargs):
     assert exp.run_row(make_run(tmp_path / "good"))["target_met"]
     assert not exp.run_row(make_run(tmp_path / "run", **kwargs))["target_met"]
