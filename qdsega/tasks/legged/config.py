@@ -168,6 +168,13 @@ class LeggedPhysicsConfig:
         "variant narrows it: the start a previous step leaves moves a learned step's tilt by "
         "up to 0.56 deg, 1.5 mm at a foot 0.15 m out, and a step at the band's edge then "
         "stands from a settled stance and falls from the last step's end; issue 12)")
+    cached_starts: Literal["settled", "settled_and_arrived"] = choice(
+        "settled", "where a cached step starts: its stance settled ('settled'), or also where "
+        "one step from the initial stance into that stance left the robot, the worse verdict "
+        "kept and the settled start's displacement ('settled_and_arrived', a variant: on the "
+        "recorded greedy gaits of three physics runs each of the 9 continuous tumbles the "
+        "cache missed stood from the settled stance and fell from the last step's end and "
+        "from the arrived start, and 13 of 463 steps that stand were called tumbles; issue 12)")
     support_margin: float = choice(0.0, "the COM may come as close as this to the polygon's "
                                    "edge [m]")
     tumble_persist_s: float = choice(
@@ -229,6 +236,9 @@ class LeggedPhysicsConfig:
             raise ValueError(f"cached_touch_clearance_m must be in [0, touch_clearance_m = "
                              f"{self.touch_clearance_m}] (the cached rule is the stricter), "
                              f"got {self.cached_touch_clearance_m}")
+        if self.cached_starts not in ("settled", "settled_and_arrived"):
+            raise ValueError(f"cached_starts must be 'settled' or 'settled_and_arrived', got "
+                             f"{self.cached_starts!r}")
         if min(self.lift_time_s, self.swing_time_s, self.lower_time_s) <= 0:
             raise ValueError("phase times must be > 0")
         if min(self.tolerance_deg, self.settle_timeout_s, self.rest_settle_s,
@@ -244,6 +254,7 @@ class LeggedPhysicsConfig:
 ADDED_LATER: Mapping[str, object] = MappingProxyType({
     "legged.heading_weight": 0.0,  # 2026-12-24: no heading term
     "physics.cached_touch_clearance_m": None,  # 2026-12-24: the continuous run's band
+    "physics.cached_starts": "settled",  # 2026-12-24 (fifth session): the settled start alone
 })
 
 #: the physics section's fields that change how fast a result comes, never the result (each

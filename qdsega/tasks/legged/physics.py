@@ -7,7 +7,10 @@ is simulated once (``qdsega.tasks.legged.simulator``) from the robot at rest in 
 ``i`` (the stance settled from a drop of 1 mm, ``rest_settle_s``), when a trial first needs
 it. The compiled trial loop composes the stored displacements into the torso's pose. The
 error this accepts is measured against one continuous simulation in the tests, and every
-generation's greedy gait is also run continuously (``metrics``).
+generation's greedy gait is also run continuously (``metrics``). Where the step before
+decides whether a step falls (friction holds the planted legs' joints off their settled
+angles), ``cached_starts = settled_and_arrived`` also simulates each step from where one
+step from the initial stance into its stance left the robot and keeps the worse verdict.
 """
 
 from __future__ import annotations
@@ -134,6 +137,9 @@ class LeggedPhysics:
                                              broken_mask(self.broken_legs))
         self.cache = transition_cache()
         self.stances: dict[bytes, tuple[np.ndarray, bool]] = {}
+        # cached_starts = settled_and_arrived: where a step from the initial stance into each
+        # stance left the robot (None: that step tumbled or its lower agents failed)
+        self.arrivals: dict[bytes, np.ndarray | None] = {}
         self._reference: dict[str, Any] | None = None
         self._screen: tuple | None = None  # guess's support screen: hips, feet, swing, com
 
@@ -157,6 +163,28 @@ class LeggedPhysics:
         """The settled state of a stance (1-4), settling it first if needed."""
         self.rest([leg_states])
         return self.stances[transition_key(leg_states)][0]
+
+    def arrive(self, leg_states: list[np.ndarray]) -> None:
+        """Simulate one step from the initial stance into every stance of ``leg_states``
+        (rows 1-4) not arrived at yet, under the continuous rule: the second start of a
+        cached step (``cached_starts``)."""
+        from qdsega.tasks.legged.reference import initial_stance
+
+        todo = {}
+        for st in leg_states:
+            k = transition_key(st)
+            if k not in self.arrivals and k not in todo:
+                todo[k] = st
+        if not todo:
+            return
+        start = initial_stance(self)
+        n = len(todo)
+        results = self.simulator.simulate(np.repeat(self.rest_state(start)[None], n, axis=0),
+                                          np.repeat(start[None], n, axis=0),
+                                          np.array(list(todo.values())), rule="continuous")
+        for k, res in zip(todo, results, strict=True):
+            stood = not res.tumbled and res.reason == LowerAgentReason.REACHED
+            self.arrivals[k] = res.end_state if stood else None
 
     def com_offset(self) -> tuple[float, float]:
         """The whole robot's centre of mass in the torso's frame (forward, left) [m], the
@@ -198,13 +226,35 @@ class LeggedPhysics:
         before = np.array([b for b, _ in run.values()])
         after = np.array([a for _, a in run.values()])
         initial = np.stack([self.stances[transition_key(b)][0] for b in before])
-        for key, init, res in zip(run, initial, sim.simulate(initial, before, after),
-                                  strict=True):
+        results = sim.simulate(initial, before, after)
+        if self.config.cached_starts == "settled_and_arrived":
+            results = self._worse_from_arrivals(before, after, results)
+        for key, init, res in zip(run, initial, results, strict=True):
             delta = (0.0, 0.0, 0.0) if res.reason == LowerAgentReason.DIVERGED else \
                 body_delta(torso_pose(init, sim.root_qpos),
                            torso_pose(res.end_state, sim.root_qpos))
             self.cache.add(key, {"delta": delta, "tumbled": int(res.tumbled),
                                  "reason": int(res.reason)})
+
+    def _worse_from_arrivals(self, before: np.ndarray, after: np.ndarray,
+                             results: list[Any]) -> list[Any]:
+        """``results`` with each step that stands from its settled stance simulated again
+        from where one step from the initial stance into that stance left the robot
+        (``arrive``), the worse verdict kept: a tumble, or the lower agents' failure. The
+        end state stays the settled start's, so the displacement does."""
+        self.arrive(list(before))
+        starts = [self.arrivals[transition_key(b)] for b in before]
+        again = [i for i, (r, st) in enumerate(zip(results, starts, strict=True))
+                 if st is not None and not r.tumbled and r.reason == LowerAgentReason.REACHED]
+        if not again:
+            return results
+        redo = self.simulator.simulate(np.stack([starts[i] for i in again]), before[again],
+                                       after[again])
+        out = list(results)
+        for i, r in zip(again, redo, strict=True):
+            if r.tumbled or r.reason != LowerAgentReason.REACHED:
+                out[i] = dataclasses.replace(out[i], tumbled=r.tumbled, reason=r.reason)
+        return out
 
     def table(self) -> LeggedSteps:
         return LeggedSteps(**{k: v for k, v in self.cache.columns().items()})

@@ -866,6 +866,37 @@ def test_a_narrower_cached_band_gives_a_start_dependent_step_the_worse_verdict(
     assert continuous_run(narrow, gait)["stopped_at"] == 2  # the continuous rule is unchanged
 
 
+@pytest.mark.parametrize("gait", [
+    # step 7 of the greedy gait of generation 66, exterior_max seed 2 (README)
+    ["311123422311", "322444144332"],
+    # steps 1-2 of lat100six seed 3, generation 99 (the test above)
+    ["221232112223", "224213224341"],
+])
+def test_a_step_that_falls_only_after_a_previous_step_is_cached_as_a_tumble_from_two_starts(
+        gait: list[str], intact: LeggedPhysics) -> None:
+    """Issue 12: a learned step that stands from its settled stance and falls where the
+    step before left the robot. cached_starts = settled_and_arrived simulates it also from
+    where one step from the initial stance into its stance leaves the robot and keeps the
+    worse verdict: the cached gait stops where the continuous run does. Steps that stand
+    from both starts keep the settled start's displacement, bit for bit."""
+    legs = np.array([[int(c) for c in g] for g in gait])
+    assert intact.chain(legs, stance())["stopped_at"] is None  # the settled start alone
+    assert continuous_run(intact, legs)["stopped_at"] == 2
+    two = LeggedPhysics(CONFIG, (), LeggedPhysicsConfig(cached_starts="settled_and_arrived"),
+                        evaluation_steps=STEPS)
+    assert two.chain(legs, stance())["stopped_at"] == 2
+    assert transition_key(legs[0]) in two.arrivals
+    standing = [(stance(), legs[0]), (legs[0], stance())]
+    rows, rows_two = intact.steps(standing), two.steps(standing)
+    one_table, two_table = intact.table(), two.table()
+    for r, r2 in zip(rows, rows_two, strict=True):
+        assert one_table.tumbled[r] == two_table.tumbled[r2] == 0
+        np.testing.assert_array_equal(one_table.delta[r], two_table.delta[r2])
+    assert continuous_run(two, legs)["stopped_at"] == 2  # the continuous run is unchanged
+    with pytest.raises(ValueError, match="cached_starts must be"):
+        LeggedPhysicsConfig(cached_starts="worst")
+
+
 def test_the_cached_band_is_the_continuous_one_unless_set_and_never_wider() -> None:
     from qdsega.config import parse_override
 
