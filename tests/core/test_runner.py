@@ -208,9 +208,11 @@ def test_a_run_begun_before_a_setting_existed_resumes_where_it_has_the_runs_valu
     assert read_json(out / rundir.CONFIG)["physics"] == {"lift_deg": 10}
     # the values the runs before them had, which are today's defaults too
     assert build_run(cfg, Path("unused")).added_later == ADDED_LATER == {
-        "legged.heading_weight": 0.0, "physics.cached_touch_clearance_m": None}
+        "legged.heading_weight": 0.0, "physics.cached_touch_clearance_m": None,
+        "physics.cached_starts": "settled"}
     assert LeggedConfig().heading_weight == 0.0
     assert LeggedPhysicsConfig().cached_touch_clearance_m is None
+    assert LeggedPhysicsConfig().cached_starts == "settled"
     # a record without the section (a minimal run's physics: None) is left as it is
     minimal = {"physics": None, "seed": 0}
     assert rundir.with_added(minimal, {"physics.band": 6}) == minimal
