@@ -81,7 +81,7 @@ def transfer_rows(policies: list[dict[str, Any]], fit: dict[str, float],
     out = []
     for pol in policies:
         steps = pol["max_steps"]  # the run's (its preset's name may carry overrides)
-        on_physics = pol.get("physics") or physics
+        on_physics = pol["physics"] if pol.get("physics") is not None else physics
         tasks = {"minimal": ArmTask.minimal(pol["arm"], evaluation_steps=steps),
                  "minimal_calibrated": ArmTask.minimal(calibrated(pol["arm"], fit),
                                                        evaluation_steps=steps),
@@ -94,6 +94,8 @@ def transfer_rows(policies: list[dict[str, Any]], fit: dict[str, float],
                         "evaluated_on": name, "policy": "Q-table (closed loop)",
                         "physics_timestep_s": (on_physics.timestep_s if name == "physics"
                                                else None),
+                        "physics_servo_profile": (on_physics.servo_profile
+                                                  if name == "physics" else None),
                         "greedy_success_rate": float(np.mean(
                             [e.outcome == Outcome.GOAL for e in episodes]))})
     return out

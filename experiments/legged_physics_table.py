@@ -9,7 +9,8 @@ last generation before the failure, the first after it and the last, the mean of
 ten, the heading after the trial before the failure and at the last, the learning trials'
 tumble rate at the last, and how many generations from 50 on the cached and continuous runs
 agree (``cache_agrees``), the misses split into stops of the continuous run the cache did
-not see (``misses_unseen_stop``) and the 5 % distance rule (``misses_distance``). The
+not see (``misses_unseen_stop``), stops of the cached chain the continuous run walks past
+(``misses_cached_stop``) and the 5 % distance rule (``misses_distance``). The
 ratios are over the reference each run recorded; with ``--references`` (a table of
 ``experiments.legged_references``) also over that table's, for runs that divided by an
 older one: learning does not depend on the reference, so the ratio converts exactly. The
@@ -112,11 +113,16 @@ def run_row(run: Path, references: References | None = None) -> dict[str, Any]:
         return float(r["distance_per_step"]) / optimum
 
     agreeing = [int(r["cache_agrees"]) for g, r in rows.items() if g >= AGREE_FROM]
-    # a miss is either a stop of the continuous run where the cached chain walks on (a
-    # tumble the cache did not see) or, both walking or both stopping, the distance rule
-    unseen = sum(1 for g, r in rows.items() if g >= AGREE_FROM and not int(r["cache_agrees"])
-                 and int(float(r.get("greedy_tumbled", 0) or 0))
-                 and not int(float(r.get("cached_greedy_tumbled", 0) or 0)))
+    # a miss is a stop of the continuous run where the cached chain walks on (a tumble the
+    # cache did not see), a stop of the cached chain where the continuous run walks on, or,
+    # both walking or both stopping, the distance rule
+    def stops(r: dict[str, str]) -> tuple[bool, bool]:
+        return (bool(int(float(r.get("greedy_tumbled", 0) or 0))),
+                bool(int(float(r.get("cached_greedy_tumbled", 0) or 0))))
+
+    missed = [stops(r) for g, r in rows.items() if g >= AGREE_FROM and not int(r["cache_agrees"])]
+    unseen = sum(1 for continuous, cached in missed if continuous and not cached)
+    cached_only = sum(1 for continuous, cached in missed if cached and not continuous)
     window = [g for g in rows if g > max(before if last > before else 0, last - 10)]
     out: dict[str, Any] = {
         "run": str(run), "preset": exp.get("preset", ""), "seed": config["seed"],
@@ -131,7 +137,8 @@ def run_row(run: Path, references: References | None = None) -> dict[str, Any]:
         "agree_from_50": f"{sum(agreeing)} of {len(agreeing)}",
         "agree_fraction": sum(agreeing) / len(agreeing) if agreeing else float("nan"),
         "misses_unseen_stop": unseen,
-        "misses_distance": len(agreeing) - sum(agreeing) - unseen,
+        "misses_cached_stop": cached_only,
+        "misses_distance": len(missed) - unseen - cached_only,
     }
     if references is not None:
         _check_measured_alike(run, config, references)

@@ -128,6 +128,9 @@ def carry_table(
         unseen = np.ones(new_states.shape[0], dtype=bool)
         unseen[new_s] = False
         per_exterior = np.asarray(new_states_fill, dtype=out.dtype)
+        if per_exterior.ndim > 1:
+            raise ValueError(f"new_states_fill is a number or one per exterior state, got "
+                             f"shape {per_exterior.shape}")
         if per_exterior.ndim == 1:  # (n_ext,) -> (n_ext, 1): along the exterior axis
             if per_exterior.shape[0] != n_ext:
                 raise ValueError(f"new_states_fill has {per_exterior.shape[0]} values for "

@@ -74,7 +74,10 @@ def new_state_values(rule: str, kept: np.ndarray) -> float | np.ndarray | None:
         return None
     if rule == "table_max":
         return float(kept.max())
-    return kept.max(axis=(0, 2))
+    if rule == "exterior_max":
+        return kept.max(axis=(0, 2))
+    raise ValueError(f"new_state_q must be 'q_init', 'table_max' or 'exterior_max', got "
+                     f"{rule!r}")
 
 
 def learn_generation(

@@ -90,6 +90,8 @@ def test_new_states_can_start_at_the_best_kept_value_of_their_exterior_state():
     assert new_state_values("table_max", old) == 7.5
     assert new_state_values("q_init", old) is None
     assert new_state_values("exterior_max", np.zeros((0, 2, 0))) is None
+    with pytest.raises(ValueError, match="new_state_q must be"):
+        new_state_values("state_max", old)
     out = carry_table(old_states, old_actions, old, np.array([[0], [9], [1]]),
                       np.array([[2], [8]]), fill=0.0, new_actions_from_state_max=True,
                       new_states_fill=fill)
@@ -98,3 +100,6 @@ def test_new_states_can_start_at_the_best_kept_value_of_their_exterior_state():
     with pytest.raises(ValueError, match="3 values for 2 exterior"):
         carry_table(old_states, old_actions, old, np.array([[9]]), old_actions, fill=0.0,
                     new_states_fill=np.zeros(3))
+    with pytest.raises(ValueError, match="one per exterior state"):
+        carry_table(old_states, old_actions, old, np.array([[9]]), old_actions, fill=0.0,
+                    new_states_fill=np.zeros((2, 2)))

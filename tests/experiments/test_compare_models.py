@@ -111,8 +111,12 @@ def test_a_physics_policy_is_judged_on_the_physics_it_learned_on(tmp_path):
     out = tmp_path / "cmp"
     assert exp.main(["--robot", "arm", "--random", "4", "--runs", str(run), "--quiet",
                      "--out", str(out)]) == 0
+    from experiments.compare_arm import saved_policies
+
+    assert {p["physics"].timestep_s for p in saved_policies([run])} == {0.004}
     moved = [r for r in read_csv(out / "transfer.csv") if r["evaluated_on"] == "physics"]
     assert moved and {r["physics_timestep_s"] for r in moved} == {"0.004"}
+    assert {r["physics_servo_profile"] for r in moved} == {"ramp"}
     last = read_csv(run / "metrics.csv")[-1]
     kept = [r for r in moved if int(r["generation"]) == int(last["generation"])]
     assert float(kept[0]["greedy_success_rate"]) == float(last["greedy_success_rate"])

@@ -20,7 +20,7 @@ def broken_distance(g: int, start: float) -> float:
 
 
 def make_run(path, *, broken_start=0.030, heading_last=-5.0, heading_before=3.0,
-             disagree=(), unseen=(), last=200, backend="physics"):
+             disagree=(), unseen=(), cached_stop=(), last=200, backend="physics"):
     path.mkdir()
     write_json(path / "config.json", {
         "experiment": "legged_leg_failure", "seed": 7, "qdsega": {"max_steps_per_trial": 30},
@@ -39,7 +39,8 @@ def make_run(path, *, broken_start=0.030, heading_last=-5.0, heading_before=3.0,
                      else heading_before if g == BEFORE else 0.0,
                      "tumble_rate": 0.25, "cache_agrees": int(g not in disagree),
                      # an unseen stop: the continuous run tumbles, the cached chain walks
-                     "greedy_tumbled": int(g in unseen), "cached_greedy_tumbled": 0})
+                     "greedy_tumbled": int(g in unseen),
+                     "cached_greedy_tumbled": int(g in cached_stop)})
     write_csv(path / "metrics.csv", rows)
     return path
 
@@ -53,15 +54,17 @@ def references(path, **physics):
 
 
 def test_a_runs_row_holds_issue_12s_numbers(tmp_path):
-    run = make_run(tmp_path / "run", disagree=(10, 60, 150, 170), unseen=(10, 150))
+    run = make_run(tmp_path / "run", disagree=(10, 60, 150, 170, 180), unseen=(10, 150),
+                   cached_stop=(180,))
     row = exp.run_row(run)
     assert row["ratio_before"] == pytest.approx(0.042 / INTACT_REF)
     assert row["ratio_after"] == pytest.approx(0.03005 / BROKEN_REF)
     assert row["ratio_last"] == pytest.approx(0.035 / BROKEN_REF)
     # generations 191-200: 0.030 + 0.00005 x 95.5 on average
     assert row["ratio_last_10"] == pytest.approx(0.034775 / BROKEN_REF)
-    assert row["agree_from_50"] == "148 of 151"  # generation 10 is before 50
-    assert (row["misses_unseen_stop"], row["misses_distance"]) == (1, 2)
+    assert row["agree_from_50"] == "147 of 151"  # generation 10 is before 50
+    assert (row["misses_unseen_stop"], row["misses_cached_stop"], row["misses_distance"]) \
+        == (1, 1, 2)
     assert row["heading_before_deg"] == 3.0 and row["heading_last_deg"] == -5.0
     assert row["target_met"]
     # over other references (the same rules but the search's settings): the distances

@@ -169,9 +169,10 @@ class LeggedPhysicsConfig:
         "up to 0.56 deg, 1.5 mm at a foot 0.15 m out, and a step at the band's edge then "
         "stands from a settled stance and falls from the last step's end; issue 12)")
     cached_starts: Literal["settled", "settled_and_arrived"] = choice(
-        "settled", "where a cached step starts: its stance settled ('settled'), or also where "
-        "one step from the initial stance into that stance left the robot, the worse verdict "
-        "kept and the settled start's displacement ('settled_and_arrived', a variant: on the "
+        "settled", "where a cached step starts: its stance settled ('settled'), or, for a step "
+        "that stands from there, also where one step from the initial stance into that stance "
+        "left the robot, a tumble or failure there being the verdict, the displacement the "
+        "settled start's ('settled_and_arrived', a variant: on the "
         "recorded greedy gaits of three physics runs each of the 9 continuous tumbles the "
         "cache missed stood from the settled stance and fell from the last step's end and "
         "from the arrived start, and 13 of 463 steps that stand were called tumbles; issue 12)")

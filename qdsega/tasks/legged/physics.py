@@ -9,8 +9,9 @@ it. The compiled trial loop composes the stored displacements into the torso's p
 error this accepts is measured against one continuous simulation in the tests, and every
 generation's greedy gait is also run continuously (``metrics``). Where the step before
 decides whether a step falls (friction holds the planted legs' joints off their settled
-angles), ``cached_starts = settled_and_arrived`` also simulates each step from where one
-step from the initial stance into its stance left the robot and keeps the worse verdict.
+angles), ``cached_starts = settled_and_arrived`` also judges each step that stands from its
+settled stance from where one step from the initial stance into that stance left the robot:
+a tumble or the lower agents' failure there is the cached verdict.
 """
 
 from __future__ import annotations
@@ -116,6 +117,22 @@ def _step(data, s, a, s_next, env, rng):
     return step_reward(data.params, x0, y0, x, y, th0, delta[pair, 2]), CONTINUE, e2, REACHED
 
 
+def _not_in(known: dict[bytes, Any], leg_states: list[np.ndarray]) -> dict[bytes, np.ndarray]:
+    """The stances of ``leg_states`` (rows 1-4) whose keys ``known`` lacks, once each, in
+    the order given (the cache's rows must not follow the hash seed)."""
+    todo: dict[bytes, np.ndarray] = {}
+    for st in leg_states:
+        k = transition_key(st)
+        if k not in known and k not in todo:
+            todo[k] = st
+    return todo
+
+
+def _stood(res: Any) -> bool:
+    """A simulated step (``simulator.Transition``) that neither tumbled nor failed."""
+    return not res.tumbled and res.reason == LowerAgentReason.REACHED
+
+
 class LeggedPhysics:
     """The legged robot in MuJoCo: model, simulator, the cache of steps and of stances.
 
@@ -149,11 +166,7 @@ class LeggedPhysics:
     # -- the cache ----------------------------------------------------------------------
     def rest(self, leg_states: list[np.ndarray]) -> None:
         """Settle every stance of ``leg_states`` (rows 1-4) that is not settled yet."""
-        todo = {}
-        for st in leg_states:
-            k = transition_key(st)
-            if k not in self.stances and k not in todo:
-                todo[k] = st
+        todo = _not_in(self.stances, leg_states)
         if todo:
             states, fell = self.simulator.rest_states(np.array(list(todo.values())))
             for k, state, f in zip(todo, states, fell, strict=True):
@@ -170,11 +183,7 @@ class LeggedPhysics:
         cached step (``cached_starts``)."""
         from qdsega.tasks.legged.reference import initial_stance
 
-        todo = {}
-        for st in leg_states:
-            k = transition_key(st)
-            if k not in self.arrivals and k not in todo:
-                todo[k] = st
+        todo = _not_in(self.arrivals, leg_states)
         if not todo:
             return
         start = initial_stance(self)
@@ -183,8 +192,7 @@ class LeggedPhysics:
                                           np.repeat(start[None], n, axis=0),
                                           np.array(list(todo.values())), rule="continuous")
         for k, res in zip(todo, results, strict=True):
-            stood = not res.tumbled and res.reason == LowerAgentReason.REACHED
-            self.arrivals[k] = res.end_state if stood else None
+            self.arrivals[k] = res.end_state if _stood(res) else None
 
     def com_offset(self) -> tuple[float, float]:
         """The whole robot's centre of mass in the torso's frame (forward, left) [m], the
@@ -227,34 +235,33 @@ class LeggedPhysics:
         after = np.array([a for _, a in run.values()])
         initial = np.stack([self.stances[transition_key(b)][0] for b in before])
         results = sim.simulate(initial, before, after)
-        if self.config.cached_starts == "settled_and_arrived":
-            results = self._worse_from_arrivals(before, after, results)
-        for key, init, res in zip(run, initial, results, strict=True):
+        worse = self._worse_from_arrivals(before, after, results) \
+            if self.config.cached_starts == "settled_and_arrived" else {}
+        for i, (key, init, res) in enumerate(zip(run, initial, results, strict=True)):
+            # the displacement is the settled start's, whatever the second start says
             delta = (0.0, 0.0, 0.0) if res.reason == LowerAgentReason.DIVERGED else \
                 body_delta(torso_pose(init, sim.root_qpos),
                            torso_pose(res.end_state, sim.root_qpos))
-            self.cache.add(key, {"delta": delta, "tumbled": int(res.tumbled),
-                                 "reason": int(res.reason)})
+            tumbled, reason = worse.get(i, (res.tumbled, res.reason))
+            self.cache.add(key, {"delta": delta, "tumbled": int(tumbled),
+                                 "reason": int(reason)})
 
     def _worse_from_arrivals(self, before: np.ndarray, after: np.ndarray,
-                             results: list[Any]) -> list[Any]:
-        """``results`` with each step that stands from its settled stance simulated again
-        from where one step from the initial stance into that stance left the robot
-        (``arrive``), the worse verdict kept: a tumble, or the lower agents' failure. The
-        end state stays the settled start's, so the displacement does."""
-        self.arrive(list(before))
-        starts = [self.arrivals[transition_key(b)] for b in before]
-        again = [i for i, (r, st) in enumerate(zip(results, starts, strict=True))
-                 if st is not None and not r.tumbled and r.reason == LowerAgentReason.REACHED]
+                             results: list[Any]) -> dict[int, tuple[bool, LowerAgentReason]]:
+        """The verdicts (tumbled, the lower agents' answer) by index of the steps of
+        ``results`` that stand from their settled stance and not from where one step from
+        the initial stance into that stance left the robot (``arrive``; a stance whose
+        arrival fell has no second start): there a tumble or the lower agents' failure."""
+        standing = [i for i, r in enumerate(results) if _stood(r)]
+        self.arrive([before[i] for i in standing])
+        starts = {i: self.arrivals[transition_key(before[i])] for i in standing}
+        again = [i for i in standing if starts[i] is not None]
         if not again:
-            return results
+            return {}
         redo = self.simulator.simulate(np.stack([starts[i] for i in again]), before[again],
                                        after[again])
-        out = list(results)
-        for i, r in zip(again, redo, strict=True):
-            if r.tumbled or r.reason != LowerAgentReason.REACHED:
-                out[i] = dataclasses.replace(out[i], tumbled=r.tumbled, reason=r.reason)
-        return out
+        return {i: (r.tumbled, r.reason) for i, r in zip(again, redo, strict=True)
+                if not _stood(r)}
 
     def table(self) -> LeggedSteps:
         return LeggedSteps(**{k: v for k, v in self.cache.columns().items()})

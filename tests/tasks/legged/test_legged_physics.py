@@ -885,7 +885,7 @@ def test_a_step_that_falls_only_after_a_previous_step_is_cached_as_a_tumble_from
     two = LeggedPhysics(CONFIG, (), LeggedPhysicsConfig(cached_starts="settled_and_arrived"),
                         evaluation_steps=STEPS)
     assert two.chain(legs, stance())["stopped_at"] == 2
-    assert transition_key(legs[0]) in two.arrivals
+    assert two.arrivals[transition_key(legs[0])] is not None
     standing = [(stance(), legs[0]), (legs[0], stance())]
     rows, rows_two = intact.steps(standing), two.steps(standing)
     one_table, two_table = intact.table(), two.table()
@@ -895,6 +895,24 @@ def test_a_step_that_falls_only_after_a_previous_step_is_cached_as_a_tumble_from
     assert continuous_run(two, legs)["stopped_at"] == 2  # the continuous run is unchanged
     with pytest.raises(ValueError, match="cached_starts must be"):
         LeggedPhysicsConfig(cached_starts="worst")
+
+
+def test_the_cached_chain_of_a_recorded_gait_stops_no_later_than_its_continuous_run(
+        intact: LeggedPhysics) -> None:
+    """Issue 12: steps 1-7 of the greedy gait of generation 66, exterior_max seed 2. The
+    continuous run falls at step 7, 311123422311 -> 322444144332, after 422314111234; the
+    same step stood at step 4, after 323213411434. On the settled start alone the cache
+    walks all seven; from two starts the step is a tumble wherever it comes, so the cached
+    chain stops at its first use, step 4: a cache keyed by the step alone cannot follow
+    the history, and the worse verdict errs on the side of the fall."""
+    gait = np.array([[int(c) for c in g] for g in (
+        "222234444222", "323213411434", "311123422311", "322444144332", "422314111234",
+        "311123422311", "322444144332")])
+    assert intact.chain(gait, stance())["stopped_at"] is None
+    assert continuous_run(intact, gait)["stopped_at"] == 7
+    two = LeggedPhysics(CONFIG, (), LeggedPhysicsConfig(cached_starts="settled_and_arrived"),
+                        evaluation_steps=STEPS)
+    assert two.chain(gait, stance())["stopped_at"] == 4
 
 
 def test_the_cached_band_is_the_continuous_one_unless_set_and_never_wider() -> None:
