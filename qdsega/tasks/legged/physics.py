@@ -44,6 +44,7 @@ from qdsega.subset import ClosedSubset
 from qdsega.tasks.legged.config import SPEED_ONLY_PHYSICS, LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.search import gait_margins
 from qdsega.tasks.legged.simulator import TransitionSimulator, body_delta, scene, torso_pose
+from qdsega.tasks.legged.starts import not_in, worse_from_arrivals
 from qdsega.tasks.legged.task import (
     LeggedParams,
     broken_mask,
@@ -117,22 +118,6 @@ def _step(data, s, a, s_next, env, rng):
     return step_reward(data.params, x0, y0, x, y, th0, delta[pair, 2]), CONTINUE, e2, REACHED
 
 
-def _not_in(known: dict[bytes, Any], leg_states: list[np.ndarray]) -> dict[bytes, np.ndarray]:
-    """The stances of ``leg_states`` (rows 1-4) whose keys ``known`` lacks, once each, in
-    the order given (the cache's rows must not follow the hash seed)."""
-    todo: dict[bytes, np.ndarray] = {}
-    for st in leg_states:
-        k = transition_key(st)
-        if k not in known and k not in todo:
-            todo[k] = st
-    return todo
-
-
-def _stood(res: Any) -> bool:
-    """A simulated step (``simulator.Transition``) that neither tumbled nor failed."""
-    return not res.tumbled and res.reason == LowerAgentReason.REACHED
-
-
 class LeggedPhysics:
     """The legged robot in MuJoCo: model, simulator, the cache of steps and of stances.
 
@@ -155,7 +140,8 @@ class LeggedPhysics:
         self.cache = transition_cache()
         self.stances: dict[bytes, tuple[np.ndarray, bool]] = {}
         # cached_starts = settled_and_arrived: where a step from the initial stance into each
-        # stance left the robot (None: that step tumbled or its lower agents failed)
+        # stance left the robot (None: that step tumbled or its lower agents failed;
+        # ``starts.arrive``)
         self.arrivals: dict[bytes, np.ndarray | None] = {}
         self._reference: dict[str, Any] | None = None
         self._screen: tuple | None = None  # guess's support screen: hips, feet, swing, com
@@ -166,7 +152,7 @@ class LeggedPhysics:
     # -- the cache ----------------------------------------------------------------------
     def rest(self, leg_states: list[np.ndarray]) -> None:
         """Settle every stance of ``leg_states`` (rows 1-4) that is not settled yet."""
-        todo = _not_in(self.stances, leg_states)
+        todo = not_in(self.stances, leg_states)
         if todo:
             states, fell = self.simulator.rest_states(np.array(list(todo.values())))
             for k, state, f in zip(todo, states, fell, strict=True):
@@ -176,23 +162,6 @@ class LeggedPhysics:
         """The settled state of a stance (1-4), settling it first if needed."""
         self.rest([leg_states])
         return self.stances[transition_key(leg_states)][0]
-
-    def arrive(self, leg_states: list[np.ndarray]) -> None:
-        """Simulate one step from the initial stance into every stance of ``leg_states``
-        (rows 1-4) not arrived at yet, under the continuous rule: the second start of a
-        cached step (``cached_starts``)."""
-        from qdsega.tasks.legged.reference import initial_stance
-
-        todo = _not_in(self.arrivals, leg_states)
-        if not todo:
-            return
-        start = initial_stance(self)
-        n = len(todo)
-        results = self.simulator.simulate(np.repeat(self.rest_state(start)[None], n, axis=0),
-                                          np.repeat(start[None], n, axis=0),
-                                          np.array(list(todo.values())), rule="continuous")
-        for k, res in zip(todo, results, strict=True):
-            self.arrivals[k] = res.end_state if _stood(res) else None
 
     def com_offset(self) -> tuple[float, float]:
         """The whole robot's centre of mass in the torso's frame (forward, left) [m], the
@@ -235,7 +204,7 @@ class LeggedPhysics:
         after = np.array([a for _, a in run.values()])
         initial = np.stack([self.stances[transition_key(b)][0] for b in before])
         results = sim.simulate(initial, before, after)
-        worse = self._worse_from_arrivals(before, after, results) \
+        worse = worse_from_arrivals(self, before, after, results) \
             if self.config.cached_starts == "settled_and_arrived" else {}
         for i, (key, init, res) in enumerate(zip(run, initial, results, strict=True)):
             # the displacement is the settled start's, whatever the second start says
@@ -245,23 +214,6 @@ class LeggedPhysics:
             tumbled, reason = worse.get(i, (res.tumbled, res.reason))
             self.cache.add(key, {"delta": delta, "tumbled": int(tumbled),
                                  "reason": int(reason)})
-
-    def _worse_from_arrivals(self, before: np.ndarray, after: np.ndarray,
-                             results: list[Any]) -> dict[int, tuple[bool, LowerAgentReason]]:
-        """The verdicts (tumbled, the lower agents' answer) by index of the steps of
-        ``results`` that stand from their settled stance and not from where one step from
-        the initial stance into that stance left the robot (``arrive``; a stance whose
-        arrival fell has no second start): there a tumble or the lower agents' failure."""
-        standing = [i for i, r in enumerate(results) if _stood(r)]
-        self.arrive([before[i] for i in standing])
-        starts = {i: self.arrivals[transition_key(before[i])] for i in standing}
-        again = [i for i in standing if starts[i] is not None]
-        if not again:
-            return {}
-        redo = self.simulator.simulate(np.stack([starts[i] for i in again]), before[again],
-                                       after[again])
-        return {i: (r.tumbled, r.reason) for i, r in zip(again, redo, strict=True)
-                if not _stood(r)}
 
     def table(self) -> LeggedSteps:
         return LeggedSteps(**{k: v for k, v in self.cache.columns().items()})
