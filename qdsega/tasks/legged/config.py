@@ -367,7 +367,34 @@ CENTRED = LeggedPreset(
     },
 )
 
-PRESETS: dict[str, LeggedPreset] = {p.name: p for p in (PAPER, SELECTIVE, ELITIST, CENTRED)}
+STRAIGHT = LeggedPreset(
+    name="straight",
+    summary="centred, and a heading term in the reward (w = 100, a variant of (17)), and "
+            "states new to the kept Q-table start at the best value of their own exterior "
+            "state",
+    qdsega=dataclasses.replace(CENTRED.qdsega, new_state_q="exterior_max"),
+    ga=CENTRED.ga,
+    legged=dataclasses.replace(CENTRED.legged, heading_weight=100.0),
+    reasons={
+        **CENTRED.reasons,
+        "legged.heading_weight": "a variant of (17): in MuJoCo every step turns a little "
+                                 "either way and (17) does not charge the heading, so "
+                                 "centred's physics gaits turned up to +23 deg; tuned on the "
+                                 "minimal model at physics' c_theta (seeds 20-23, among 30 and "
+                                 "100: at 30 the reward's optimum still drifts, at 100 it is "
+                                 "straight), checked on seeds 10-19 (heading 0 at 200 in 9 of "
+                                 "10) and in physics (seeds 1-2 tuning, 0, 3, 4 report)",
+        "qdsega.new_state_q": "table_max under the heading term copies the far-turned "
+                              "exterior states' values (potential - w |theta|, 2-3x a gait's "
+                              "in physics) into every new state, the trials chase the mutants "
+                              "and the broken body's gait is lost (physics seeds 1-2: 0.06, "
+                              "0.07 at 200); bounded per exterior state it is kept (tuned on "
+                              "physics seeds 1-2, 0.87 and 0.97 at 191-200)",
+    },
+)
+
+PRESETS: dict[str, LeggedPreset] = {
+    p.name: p for p in (PAPER, SELECTIVE, ELITIST, CENTRED, STRAIGHT)}
 DEFAULT_PRESET = "paper"
 
 
