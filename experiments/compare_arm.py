@@ -12,7 +12,7 @@ import numpy as np
 from qdsega.config import from_record
 from qdsega.io import read_csv, read_json, read_npz, write_csv
 from qdsega.layered import Outcome
-from qdsega.tasks.arm.config import PRESETS, ArmConfig, ArmPhysicsConfig
+from qdsega.tasks.arm.config import ADDED_LATER, PRESETS, ArmConfig, ArmPhysicsConfig
 from qdsega.tasks.arm.crosscheck import (
     calibrated,
     errors,
@@ -29,6 +29,15 @@ if TYPE_CHECKING:
 
 def arm_config(record: dict[str, Any]) -> ArmConfig:
     return from_record(ArmConfig, record)
+
+
+def learned_physics_config(section: dict[str, Any]) -> ArmPhysicsConfig:
+    """The physics a run learned on, from its ``config.json`` section: a field the run
+    predates takes the value every run before it had (``ADDED_LATER``), not today's
+    default, which may differ; a field of a later version is dropped."""
+    before = {key.split(".", 1)[1]: value for key, value in ADDED_LATER.items()
+              if key.startswith("physics.")}
+    return from_record(ArmPhysicsConfig, {**before, **section}, known_only=True)
 
 
 def saved_policies(runs: list[Path]) -> list[dict[str, Any]]:
@@ -52,7 +61,7 @@ def saved_policies(runs: list[Path]) -> list[dict[str, Any]]:
             section = "arm_before" if gen <= exp["generations_before"] else "arm_after"
             # a physics run is judged on the physics it learned on (its time step, its
             # servo profile), a minimal run on the comparison's
-            learned_physics = (from_record(ArmPhysicsConfig, config["physics"], known_only=True)
+            learned_physics = (learned_physics_config(config["physics"])
                                if exp["backend"] == "physics" and "physics" in config else None)
             out.append({"run": run, "generation": gen, "backend": exp["backend"],
                         "preset": config["preset"]["name"], "case": exp["case"],

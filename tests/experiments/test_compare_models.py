@@ -1,11 +1,14 @@
 """compare_models end to end, on tiny runs: the files, the summary, resume, refusals."""
 
+import dataclasses
+
 import pytest
 
 from experiments import arm_environment_change as arm_exp
 from experiments import compare_models as exp
 from experiments import legged_leg_failure as legged_exp
 from qdsega.io import read_csv, read_json
+from qdsega.tasks.arm.config import ArmPhysicsConfig
 
 
 @pytest.fixture(scope="module")
@@ -203,3 +206,16 @@ def test_transfer_table_keeps_the_generations_every_run_of_its_kind_recorded():
     assert "| physics (selective) | none | 100 | physics | - | 0.011 | 0.012 |" in table
     assert "| minimal (selective) | none | 50 | physics | 0.014 | - | - |" in table
     assert "0.013" not in table and "| 37 |" not in table
+
+
+def test_a_physics_field_a_run_predates_takes_the_value_runs_before_it_had(monkeypatch):
+    # a run written before a physics field existed learned at the value ADDED_LATER names,
+    # which need not be today's default: here the default is 2 ms (None), the earlier 4 ms
+    import experiments.compare_arm as compare_arm
+
+    monkeypatch.setattr(compare_arm, "ADDED_LATER", {"physics.timestep_s": 0.004})
+    section = dataclasses.asdict(ArmPhysicsConfig())
+    del section["timestep_s"]
+    section["a_field_of_a_later_version"] = 1
+    assert compare_arm.learned_physics_config(section).timestep_s == 0.004
+    assert compare_arm.learned_physics_config({**section, "timestep_s": None}).timestep_s is None
