@@ -29,7 +29,7 @@ import numpy as np
 
 from qdsega.cli import OneLineParser, fail
 from qdsega.io import read_csv, read_json, write_csv
-from qdsega.tasks.legged.config import SPEED_ONLY_PHYSICS
+from qdsega.tasks.legged.config import ADDED_LATER, SPEED_ONLY_PHYSICS
 
 PROG = "python -m experiments.legged_physics_table"
 AGREE_FROM = 50  # issue 12: agreement counted from generation 50 on
@@ -69,16 +69,20 @@ def read_references(path: Path) -> References:
 
 def _check_measured_alike(run: Path, config: dict[str, Any], refs: References) -> None:
     """A ratio converts exactly only between references of the same bodies under the same
-    rules: the run's physics section (but the reference's own search settings,
+    rules: the run's physics section (a field one side predates at its ``ADDED_LATER``
+    value; but the reference's own search settings,
     ``reference_*``, which a newer table may add or change, and the settings of speed alone,
     ``SPEED_ONLY_PHYSICS``) and trial length."""
     if int(config["qdsega"]["max_steps_per_trial"]) != refs.trial_steps:
         raise ValueError(f"{run} has trials of {config['qdsega']['max_steps_per_trial']} "
                          f"steps, --references {refs.trial_steps}")
-    ours = {k: v for k, v in config.get("physics", {}).items()
+    # a field one side predates was measured at the value everything before it had
+    before = {k.split(".", 1)[1]: v for k, v in ADDED_LATER.items() if k.startswith("physics.")}
+    ours = {k: v for k, v in {**before, **config.get("physics", {})}.items()
             if not k.startswith("reference_") and k not in SPEED_ONLY_PHYSICS}
-    differ = sorted(k for k, v in ours.items() if k in refs.physics and refs.physics[k] != v)
-    missing = sorted(k for k in ours if k not in refs.physics)
+    theirs = {**before, **refs.physics}
+    differ = sorted(k for k, v in ours.items() if k in theirs and theirs[k] != v)
+    missing = sorted(k for k in ours if k not in theirs)
     if differ or missing:
         raise ValueError(f"{run}'s physics section differs from --references' in "
                          f"{', '.join(differ + missing)}")

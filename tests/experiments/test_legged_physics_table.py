@@ -88,6 +88,22 @@ def test_settings_of_speed_alone_do_not_stop_a_conversion(tmp_path):
     assert exp.run_row(run, refs)["ratio_before_today"] == pytest.approx(0.042 / 0.060)
 
 
+def test_a_field_one_side_predates_compares_at_its_added_later_value(tmp_path):
+    # a run that records cached_starts (added 2026-12-24) converts over a table older than
+    # it when the run used the value every run before had, and not when it used another
+    run = make_run(tmp_path / "run")
+    config = exp.read_json(run / "config.json")
+    refs = exp.read_references(references(tmp_path / "refs.json"))
+    for value, converts in (("settled", True), ("settled_and_arrived", False)):
+        config["physics"] = {**PHYSICS, "cached_starts": value}
+        write_json(run / "config.json", config)
+        if converts:
+            assert exp.run_row(run, refs)["ratio_before_today"] == pytest.approx(0.042 / 0.060)
+        else:
+            with pytest.raises(ValueError, match="differs from --references' in cached_starts"):
+                exp.run_row(run, refs)
+
+
 @pytest.mark.parametrize("kwargs", [{"heading_last": 12.0}, {"heading_before": -11.0},
                                     {"broken_start": 0.026}, {"last": 150}])
 def test_the_target_needs_the_ratio_the_heading_and_a_finished_run(tmp_path, kwargs):
