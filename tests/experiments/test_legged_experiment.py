@@ -99,3 +99,21 @@ def test_an_override_makes_a_named_variant_and_a_bad_one_is_one_line(tmp_path, c
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0]
         assert not (tmp_path / "bad").exists()
+
+
+def test_the_straight_preset_is_centred_with_its_three_choices(tmp_path):
+    # the physics runs of README's straight table were begun as centred with overrides:
+    # the named preset must learn the same, and record its reasons
+    run(tmp_path / "named", "--preset", "straight")
+    run(tmp_path / "overridden", "--preset", "centred",
+        "--override", "legged.heading_weight=100", "--override", "qdsega.new_state_q=exterior_max",
+        "--override", "ga.mutation_prob=0.001")
+    assert metrics_without_wall(tmp_path / "named") == metrics_without_wall(
+        tmp_path / "overridden")
+    config = read_json(tmp_path / "named" / "config.json")
+    assert config["legged"]["heading_weight"] == 100.0
+    assert config["qdsega"]["new_state_q"] == "exterior_max"
+    assert config["ga"]["mutation_prob"] == 0.001
+    reasons = config["preset"]["reasons"]
+    assert reasons["ga.mutation_prob"].startswith("paper: 0.001")
+    assert "heading" in reasons["legged.heading_weight"]

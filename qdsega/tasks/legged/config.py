@@ -369,11 +369,11 @@ CENTRED = LeggedPreset(
 
 STRAIGHT = LeggedPreset(
     name="straight",
-    summary="centred, and a heading term in the reward (w = 100, a variant of (17)), and "
+    summary="centred, and a heading term in the reward (w = 100, a variant of (17)), "
             "states new to the kept Q-table start at the best value of their own exterior "
-            "state",
+            "state, and the paper's mutation rate (0.001)",
     qdsega=dataclasses.replace(CENTRED.qdsega, new_state_q="exterior_max"),
-    ga=CENTRED.ga,
+    ga=dataclasses.replace(CENTRED.ga, mutation_prob=0.001),
     legged=dataclasses.replace(CENTRED.legged, heading_weight=100.0),
     reasons={
         **CENTRED.reasons,
@@ -390,6 +390,10 @@ STRAIGHT = LeggedPreset(
                               "and the broken body's gait is lost (physics seeds 1-2: 0.06, "
                               "0.07 at 200); bounded per exterior state it is kept (tuned on "
                               "physics seeds 1-2, 0.87 and 0.97 at 191-200)",
+        "ga.mutation_prob": "paper: 0.001; at elitist's 0.01 the physics cache held 1.4 M "
+                            "steps a run (seeds 1-2: 3220-3284 s) and seed 2's intact body "
+                            "stalled at 0.65; at 0.001 0.8 M (2602-2757 s), 0.94 / 0.82 at "
+                            "100 and 0.89 / 0.96 over 191-200 (tuned on physics seeds 1-2)",
     },
 )
 
