@@ -12,6 +12,7 @@ import numpy as np
 from qdsega.config import from_record
 from qdsega.io import read_csv, read_json, read_npz, write_csv
 from qdsega.layered import Outcome
+from qdsega.rundir import with_added
 from qdsega.tasks.arm.config import ADDED_LATER, PRESETS, ArmConfig, ArmPhysicsConfig
 from qdsega.tasks.arm.crosscheck import (
     calibrated,
@@ -35,9 +36,8 @@ def learned_physics_config(section: dict[str, Any]) -> ArmPhysicsConfig:
     """The physics a run learned on, from its ``config.json`` section: a field the run
     predates takes the value every run before it had (``ADDED_LATER``), not today's
     default, which may differ; a field of a later version is dropped."""
-    before = {key.split(".", 1)[1]: value for key, value in ADDED_LATER.items()
-              if key.startswith("physics.")}
-    return from_record(ArmPhysicsConfig, {**before, **section}, known_only=True)
+    return from_record(ArmPhysicsConfig, with_added({"physics": section}, ADDED_LATER)["physics"],
+                       known_only=True)
 
 
 def saved_policies(runs: list[Path]) -> list[dict[str, Any]]:

@@ -29,6 +29,7 @@ import numpy as np
 
 from qdsega.cli import OneLineParser, fail
 from qdsega.io import read_csv, read_json, write_csv
+from qdsega.rundir import with_added
 from qdsega.tasks.legged.config import ADDED_LATER, SPEED_ONLY_PHYSICS
 
 PROG = "python -m experiments.legged_physics_table"
@@ -77,10 +78,10 @@ def _check_measured_alike(run: Path, config: dict[str, Any], refs: References) -
         raise ValueError(f"{run} has trials of {config['qdsega']['max_steps_per_trial']} "
                          f"steps, --references {refs.trial_steps}")
     # a field one side predates was measured at the value everything before it had
-    before = {k.split(".", 1)[1]: v for k, v in ADDED_LATER.items() if k.startswith("physics.")}
-    ours = {k: v for k, v in {**before, **config.get("physics", {})}.items()
+    ours = {k: v for k, v in with_added({"physics": config.get("physics", {})},
+                                        ADDED_LATER)["physics"].items()
             if not k.startswith("reference_") and k not in SPEED_ONLY_PHYSICS}
-    theirs = {**before, **refs.physics}
+    theirs = with_added({"physics": refs.physics}, ADDED_LATER)["physics"]
     differ = sorted(k for k, v in ours.items() if k in theirs and theirs[k] != v)
     missing = sorted(k for k in ours if k not in theirs)
     if differ or missing:

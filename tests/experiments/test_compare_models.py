@@ -5,6 +5,7 @@ import dataclasses
 import pytest
 
 from experiments import arm_environment_change as arm_exp
+from experiments import compare_arm
 from experiments import compare_models as exp
 from experiments import legged_leg_failure as legged_exp
 from qdsega.io import read_csv, read_json
@@ -211,8 +212,6 @@ def test_transfer_table_keeps_the_generations_every_run_of_its_kind_recorded():
 def test_a_physics_field_a_run_predates_takes_the_value_runs_before_it_had(monkeypatch):
     # a run written before a physics field existed learned at the value ADDED_LATER names,
     # which need not be today's default: here the default is 2 ms (None), the earlier 4 ms
-    import experiments.compare_arm as compare_arm
-
     monkeypatch.setattr(compare_arm, "ADDED_LATER", {"physics.timestep_s": 0.004})
     section = dataclasses.asdict(ArmPhysicsConfig())
     del section["timestep_s"]

@@ -102,6 +102,16 @@ def test_a_field_one_side_predates_compares_at_its_added_later_value(tmp_path):
         else:
             with pytest.raises(ValueError, match="differs from --references' in cached_starts"):
                 exp.run_row(run, refs)
+    # and the other way: a run that predates the field against a table that records it
+    config["physics"] = PHYSICS
+    write_json(run / "config.json", config)
+    for value, converts in (("settled", True), ("settled_and_arrived", False)):
+        refs = exp.read_references(references(tmp_path / f"{value}.json", cached_starts=value))
+        if converts:
+            assert exp.run_row(run, refs)["ratio_before_today"] == pytest.approx(0.042 / 0.060)
+        else:
+            with pytest.raises(ValueError, match="differs from --references' in cached_starts"):
+                exp.run_row(run, refs)
 
 
 @pytest.mark.parametrize("kwargs", [{"heading_last": 12.0}, {"heading_before": -11.0},

@@ -98,8 +98,8 @@ class LeggedConfig:
         "outside", "how the exterior states read heading_bins_deg (one state per angle): "
         "'outside' = a state between each two neighbouring boundaries and the last for both "
         "sides beyond them (the paper's four: [-45, -15), [-15, 15), [15, 45), |b| >= 45; "
-        "every preset but centred); 'centred' = states centred on the angles, bounded at "
-        "their midpoints (the paper's four: -30, 0, 30) and open beyond: each side of "
+        "the presets paper, selective, elitist); 'centred' = states centred on the angles, "
+        "bounded at their midpoints (the paper's four: -30, 0, 30) and open beyond: each side of "
         "straight ahead is a state, and a robot turned far still knows which way")
 
     def __post_init__(self) -> None:
@@ -379,21 +379,22 @@ STRAIGHT = LeggedPreset(
         **CENTRED.reasons,
         "legged.heading_weight": "a variant of (17): in MuJoCo every step turns a little "
                                  "either way and (17) does not charge the heading, so "
-                                 "centred's physics gaits turned up to +23 deg; tuned on the "
-                                 "minimal model at physics' c_theta (seeds 20-23, among 30 and "
-                                 "100: at 30 the reward's optimum still drifts, at 100 it is "
-                                 "straight), checked on seeds 10-19 (heading 0 at 200 in 9 of "
-                                 "10) and in physics (seeds 1-2 tuning, 0, 3, 4 report)",
+                                 "centred's physics gaits ended at -37 to +22 deg (seeds 0-4); "
+                                 "tuned on the minimal model at physics' c_theta (seeds 20-23, "
+                                 "among 30 and 100: at 30 the reward's optimum still drifts, "
+                                 "at 100 it is straight), checked there on seeds 10-19 "
+                                 "(heading 0 at 200 in 9 of 10) and in physics on seeds 1-2",
         "qdsega.new_state_q": "table_max under the heading term copies the far-turned "
                               "exterior states' values (potential - w |theta|, 2-3x a gait's "
                               "in physics) into every new state, the trials chase the mutants "
                               "and the broken body's gait is lost (physics seeds 1-2: 0.06, "
-                              "0.07 at 200); bounded per exterior state it is kept (tuned on "
-                              "physics seeds 1-2, 0.87 and 0.97 at 191-200)",
-        "ga.mutation_prob": "paper: 0.001; at elitist's 0.01 the physics cache held 1.4 M "
-                            "steps a run (seeds 1-2: 3220-3284 s) and seed 2's intact body "
-                            "stalled at 0.65; at 0.001 0.8 M (2602-2757 s), 0.94 / 0.82 at "
-                            "100 and 0.89 / 0.96 over 191-200 (tuned on physics seeds 1-2)",
+                              "0.07 over 191-200); bounded per exterior state it is kept "
+                              "(tuned on physics seeds 1-2, 0.87 and 0.97 over 191-200)",
+        "ga.mutation_prob": "paper: 0.001; at elitist's 0.01 the physics caches of a run's "
+                            "two bodies held 1.39-1.42 M steps (seeds 1-2: 3220-3284 s) and "
+                            "seed 2's intact body stalled at 0.65; at 0.001 0.78-0.84 M "
+                            "(2602-2757 s), 0.94 / 0.82 at 100 and 0.89 / 0.96 over 191-200 "
+                            "(tuned on physics seeds 1-2)",
     },
 )
 
