@@ -69,3 +69,50 @@ def test_the_core_never_imports_mujoco():
     for name in core:
         text = (ROOT / "qdsega" / f"{name}.py").read_text()
         assert not re.search(r"^\s*(import|from)\s+(mujoco|dm_control)\b", text, re.M), name
+
+
+def _cell_value(cell: str):
+    """A table cell as the value it states: units and Markdown stripped, numbers as floats,
+    lists of numbers as tuples."""
+    text = cell.strip().strip("`")
+    text = re.sub(r" (m|rad)$", "", text)
+    if "," in text:
+        return tuple(float(x) for x in text.split(","))
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def _as_cell(value):
+    if isinstance(value, bool):
+        return str(value)
+    if isinstance(value, (int, float)):
+        return float(value)
+    if isinstance(value, tuple):
+        return tuple(float(x) for x in value)
+    return value
+
+
+def test_the_legged_preset_table_states_each_presets_values():
+    part = README.split("### The legged robot", 1)[1].split("\n## ", 1)[0].split("\n### ", 1)[0]
+    lines = [line for line in part.splitlines() if line.startswith("|")]
+    header = [c.strip().strip("`") for c in re.split(r"(?<!\\)\|", lines[0])[1:-1]]
+    names = header[1:-1]  # parameter, the presets, reason
+    assert names == list(LEGGED_PRESETS), "the table's columns are not the legged presets"
+    checked = 0
+    for line in lines[2:]:
+        cells = re.split(r"(?<!\\)\|", line)[1:-1]
+        key = cells[0].strip().strip("`")
+        section, _, field = key.partition(".")
+        if section not in ("qdsega", "ga", "legged") or not field:
+            continue
+        previous = None
+        for name, cell in zip(names, cells[1:1 + len(names)], strict=True):
+            stated = previous if cell.strip() == "same" else _cell_value(cell)
+            actual = getattr(getattr(LEGGED_PRESETS[name], section), field)
+            assert stated == _as_cell(actual), f"{key} of {name}: README {cell.strip()!r}, " \
+                                               f"preset {actual!r}"
+            previous = stated
+        checked += 1
+    assert checked >= 20
