@@ -99,7 +99,9 @@ def test_the_legged_preset_table_states_each_presets_values():
     lines = [line for line in part.splitlines() if line.startswith("|")]
     header = [c.strip().strip("`") for c in re.split(r"(?<!\\)\|", lines[0])[1:-1]]
     names = header[1:-1]  # parameter, the presets, reason
-    assert names == list(LEGGED_PRESETS), "the table's columns are not the legged presets"
+    # the named presets (a variant an earlier test ran is registered as NAME+OVERRIDES)
+    named = [name for name in LEGGED_PRESETS if "+" not in name]
+    assert names == named, "the table's columns are not the legged presets"
     checked = 0
     for line in lines[2:]:
         cells = re.split(r"(?<!\\)\|", line)[1:-1]
