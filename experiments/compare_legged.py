@@ -11,7 +11,7 @@ import numpy as np
 
 from qdsega.io import read_csv, read_json, write_csv
 from qdsega.policy import load_policy, policy_path
-from qdsega.tasks.legged.config import PRESETS, LeggedConfig, parse_legs
+from qdsega.tasks.legged.config import LeggedConfig, parse_legs
 from qdsega.tasks.legged.crosscheck import (
     calibrated,
     distinct,
@@ -21,6 +21,7 @@ from qdsega.tasks.legged.crosscheck import (
     random_pairs,
     transition_rows,
 )
+from qdsega.tasks.legged.presets import PRESETS
 
 NUMERIC = ("minimal_dx", "minimal_dy", "minimal_dtheta", "minimal_tumbled",
            "minimal_support_margin", "physics_dx", "physics_dy", "physics_dtheta",

@@ -36,14 +36,8 @@ from qdsega.cli import (
 from qdsega.config import pick_minimal_model
 from qdsega.rundir import RunDirError
 from qdsega.runner import Run
-from qdsega.tasks.legged.config import (
-    ADDED_LATER,
-    DEFAULT_PRESET,
-    MINIMAL_MODELS,
-    PRESETS,
-    SPEED_ONLY_PHYSICS,
-    parse_legs,
-)
+from qdsega.tasks.legged.config import ADDED_LATER, SPEED_ONLY_PHYSICS, parse_legs
+from qdsega.tasks.legged.presets import DEFAULT_PRESET, MINIMAL_MODELS, PRESETS
 from qdsega.tasks.legged.stance import check_can_stand
 from qdsega.tasks.legged.task import LeggedTask
 

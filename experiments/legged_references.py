@@ -132,7 +132,7 @@ def measure(body: tuple[int, ...], preset: Any, *, gamma: float | None
 
 
 def main(argv: list[str] | None = None) -> int:
-    from qdsega.tasks.legged.config import PRESETS
+    from qdsega.tasks.legged.presets import PRESETS
 
     args = parser().parse_args(argv)
     presets = dict(PRESETS)

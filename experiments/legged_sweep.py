@@ -51,7 +51,7 @@ from qdsega.cli import (
 from qdsega.io import csv_value, read_csv, read_json, write_csv
 from qdsega.rundir import CONFIG, SUMMARY, RunDirError, check_writable, same_configuration
 from qdsega.stats import bootstrap_interval, wilson_interval
-from qdsega.tasks.legged.config import PRESETS
+from qdsega.tasks.legged.presets import PRESETS
 from qdsega.tasks.legged.task import drive_balance, legs_2_and_8_drives
 
 MAX_JOBS = 1024

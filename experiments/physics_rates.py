@@ -116,8 +116,9 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
     import numpy as np
     from mujoco import rollout
 
-    from qdsega.tasks.legged.config import PRESETS, LeggedConfig
+    from qdsega.tasks.legged.config import LeggedConfig
     from qdsega.tasks.legged.physics import LeggedPhysics
+    from qdsega.tasks.legged.presets import PRESETS
 
     physics = LeggedPhysics(LeggedConfig(),
                             evaluation_steps=PRESETS["paper"].qdsega.max_steps_per_trial)

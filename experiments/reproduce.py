@@ -52,7 +52,7 @@ from qdsega.rundir import (
     same_configuration,
 )
 from qdsega.tasks.arm.config import PRESETS as ARM_PRESETS
-from qdsega.tasks.legged.config import PRESETS as LEGGED_PRESETS
+from qdsega.tasks.legged.presets import PRESETS as LEGGED_PRESETS
 
 ARM_CASES = ("goal", "orbit")
 EXPERIMENTS = ("arm", "legged")

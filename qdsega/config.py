@@ -4,7 +4,7 @@ Every field is a frozen-dataclass field with a docstring-like ``reason`` in its 
 Numbers the paper gives are used as given (the task configs fill them in); numbers it
 leaves open are set here once, with the reason, and printed with every result
 (``describe``). A *preset* is a named set of the open choices (each task's ``config``
-module: ``qdsega.tasks.arm.config.PRESETS``, ``qdsega.tasks.legged.config.PRESETS``).
+module: ``qdsega.tasks.arm.config.PRESETS``, ``qdsega.tasks.legged.presets.PRESETS``).
 """
 
 from __future__ import annotations

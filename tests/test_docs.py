@@ -5,7 +5,7 @@ from pathlib import Path
 
 from qdsega.config import describe
 from qdsega.tasks.arm.config import PRESETS
-from qdsega.tasks.legged.config import PRESETS as LEGGED_PRESETS
+from qdsega.tasks.legged.presets import PRESETS as LEGGED_PRESETS
 
 ROOT = Path(__file__).resolve().parents[1]  # tests/ -> the repository
 README = (ROOT / "README.md").read_text()

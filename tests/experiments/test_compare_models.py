@@ -164,7 +164,7 @@ def test_refusals(tmp_path, capsys):
 def test_the_calibrated_minimal_model_is_a_named_choice_recorded_with_its_source(tmp_path,
                                                                                   capsys):
     from qdsega.tasks.arm.config import MINIMAL_MODELS as ARM_MODELS
-    from qdsega.tasks.legged.config import MINIMAL_MODELS
+    from qdsega.tasks.legged.presets import MINIMAL_MODELS
 
     out = tmp_path / "cal"
     assert legged_exp.main(["--minimal-model", "calibrated", "--trials", "20",

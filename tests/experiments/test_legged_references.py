@@ -5,8 +5,8 @@ import pytest
 
 from experiments import legged_references as exp
 from qdsega.io import read_csv, read_json
-from qdsega.tasks.legged.config import PRESETS
 from qdsega.tasks.legged.physics import LeggedPhysics
+from qdsega.tasks.legged.presets import PRESETS
 
 SMALL = ["--override", "physics.reference_search_physics=8",
          "--override", "physics.reference_search_continuous=2",

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from qdsega.tasks.legged.config import PRESETS, LeggedConfig
+from qdsega.tasks.legged.config import LeggedConfig
 from qdsega.tasks.legged.crosscheck import (
     calibrated,
     errors,
@@ -15,6 +15,7 @@ from qdsega.tasks.legged.crosscheck import (
     random_pairs,
     transition_rows,
 )
+from qdsega.tasks.legged.presets import PRESETS
 
 CFG = LeggedConfig()
 STEPS = PRESETS["paper"].qdsega.max_steps_per_trial

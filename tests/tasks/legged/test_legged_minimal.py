@@ -10,9 +10,10 @@ from scipy.spatial import Delaunay
 from qdsega.geometry import inside_convex_hull
 from qdsega.layered import Outcome
 from qdsega.subset import build_closed_subset
-from qdsega.tasks.legged.config import PRESETS, LeggedConfig, parse_legs
+from qdsega.tasks.legged.config import LeggedConfig, parse_legs
 from qdsega.tasks.legged.gait import scripted_gait, simulate
 from qdsega.tasks.legged.minimal import _step, body_step, side_forces, support_stable
+from qdsega.tasks.legged.presets import PRESETS
 from qdsega.tasks.legged.task import LeggedTask, observe_bearing
 
 CFG = LeggedConfig()

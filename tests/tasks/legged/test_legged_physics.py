@@ -17,8 +17,9 @@ from qdsega.layered import LowerAgentReason
 from qdsega.sim.cache import transition_key
 from qdsega.sim.models import model_dir
 from qdsega.sim.rollout import STATE_SPEC
-from qdsega.tasks.legged.config import N_LEGS, PRESETS, LeggedConfig, LeggedPhysicsConfig
+from qdsega.tasks.legged.config import N_LEGS, LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.physics import LeggedPhysics
+from qdsega.tasks.legged.presets import PRESETS
 from qdsega.tasks.legged.reference import continuous_run, initial_stance, reached
 from qdsega.tasks.legged.simulator import (
     BROKEN_RGBA,
