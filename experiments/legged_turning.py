@@ -228,7 +228,8 @@ def relearned_actions(task: LeggedTask, subset: Any, q: np.ndarray, qd: QDSEGACo
         run_trials(task.kernels(), task.data(subset), q, subset.next_state, initial=0,
                    n_trials=qd.trials_per_generation, max_steps=qd.max_steps_per_trial,
                    alpha=qd.alpha, gamma=qd.gamma, temperature=qd.temperature,
-                   env_size=task.env_size, rng=rng, provide=task.provide, guess=task.guess)
+                   env_size=task.env_size, rng=rng, provide=task.provide, guess=task.guess,
+                   look_ahead=task.look_ahead)
     episode = task.greedy(subset, q)
     walked = len(episode.actions) - int(episode.outcome in (Outcome.PENALTY,
                                                             Outcome.LOWER_AGENT_PENALTY))

@@ -216,6 +216,7 @@ def run_trials(
     env_size: int, rng: np.random.Generator,
     provide: Callable[..., tuple] | None = None,
     guess: Callable[[tuple, int, int], tuple | None] | None = None,
+    look_ahead: int = 1,
 ) -> LearningStats:
     """Run ``n_trials`` Q-learning trials in place on ``q`` ``(n_states, n_exterior, n_actions)``.
 
@@ -229,9 +230,13 @@ def run_trials(
     ``guess(data, s, a)`` (optional) returns the data with a guess of the missing (s, a)
     filled in, or None. The loop is then run on a copy of its state with the guess to its
     next stop (s', a'), and ``provide(data, s, a, ahead=[(s', a')])`` computes both in one
-    batch: where the guess was right, the real loop passes (s', a') without stopping. Only
-    copies see the guess; the learning is the same bit for bit with or without it.
+    batch: where the guess was right, the real loop passes (s', a') without stopping. With
+    ``look_ahead`` > 1 the copy goes on the same way, guessing each stop it meets, to at most
+    ``look_ahead`` stops ahead, all computed in the one batch. Only copies see the guesses;
+    the learning is the same bit for bit with or without them.
     """
+    if look_ahead < 1:
+        raise ValueError(f"look_ahead must be >= 1, got {look_ahead}")
     n_states, n_ext, n_actions = q.shape
     if next_state.shape != (n_actions,):
         raise ValueError("next_state must have one entry per action")
@@ -250,6 +255,7 @@ def run_trials(
     loop = specialised_loops(kernels).run_trials_loop
     state = (q, visits, uses, counts, steps, reasons, env, cursor, acc, top, weight)
     copies = None  # the look-ahead's copy of ``state``, made once and refilled at each stop
+    rng2 = None  # and of the generator
     while loop(data, q, visits, uses, counts, steps, reasons, next_state, initial, n_trials,
                max_steps, alpha, gamma, temperature, env, rng, cursor, acc, top, weight,
                cumulative):
@@ -267,12 +273,24 @@ def run_trials(
         for dst, src in zip(copies, state, strict=True):
             np.copyto(dst, src)
         q2, visits2, uses2, counts2, steps2, reasons2, env2, cursor2, acc2, top2, weight2 = copies
-        rng2 = copy.deepcopy(rng)
-        ahead = []
-        if loop(guessed, q2, visits2, uses2, counts2, steps2, reasons2, next_state, initial,
-                n_trials, max_steps, alpha, gamma, temperature, env2, rng2, cursor2, acc2, top2,
-                weight2, cumulative) and (cursor2[2], cursor2[4]) != (s, a):
-            ahead.append((int(cursor2[2]), int(cursor2[4])))
+        if rng2 is None:
+            rng2 = copy.deepcopy(rng)
+        else:  # refilled, as the copies are: a deep copy a stop cost 50 us
+            rng2.bit_generator.state = rng.bit_generator.state
+        ahead: list[tuple[int, int]] = []
+        # the copy resumes where it stopped, each time with the stop it met guessed too
+        while loop(guessed, q2, visits2, uses2, counts2, steps2, reasons2, next_state,
+                   initial, n_trials, max_steps, alpha, gamma, temperature, env2, rng2, cursor2,
+                   acc2, top2, weight2, cumulative):
+            stop = (int(cursor2[2]), int(cursor2[4]))
+            if stop == (s, a) or stop in ahead:
+                break
+            ahead.append(stop)
+            if len(ahead) == look_ahead:
+                break
+            guessed = guess(guessed, *stop)
+            if guessed is None:
+                break
         data = provide(data, s, a, ahead=ahead) if ahead else provide(data, s, a)
     return LearningStats(float(acc[0]), int(acc[1]), uses, visits, counts, steps, reasons)
 

@@ -118,6 +118,7 @@ def learn_generation(
             n_trials=config.trials_per_generation, max_steps=config.max_steps_per_trial,
             alpha=config.alpha, gamma=config.gamma, temperature=config.temperature,
             env_size=on.env_size, rng=generator, provide=on.provide, guess=on.guess,
+            look_ahead=on.look_ahead,
         )
 
     shadowed = trials(shadow, q.copy(), copy.deepcopy(rng)) if shadow is not None else None

@@ -37,7 +37,7 @@ def _look_ahead_trials(task_for, genes, *, n_trials: int, max_steps: int) -> dic
         stats = run_trials(task.kernels(), task.data(subset), q, subset.next_state, initial=0,
                            n_trials=n_trials, max_steps=max_steps, alpha=0.5, gamma=0.9,
                            temperature=5.0, env_size=task.env_size, rng=trials,
-                           provide=provide, guess=task.guess)
+                           provide=provide, guess=task.guess, look_ahead=task.look_ahead)
         out[ahead] = (q, stats, trials.random(), batches)
     return out
 

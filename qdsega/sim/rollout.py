@@ -23,6 +23,7 @@ written once:
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -201,9 +202,13 @@ class BatchRollout:
         """
         n = len(initial)
         out: list[tuple[np.ndarray, np.ndarray]] = [None] * n  # type: ignore[list-item]
+        # each worker takes the next transition when it is free (``next`` of a count is
+        # atomic): transitions differ in length tenfold (a fall at 20 rows, an arrival at
+        # 150), and a fixed share would leave one thread idle while the other runs on
+        queue = itertools.count()
 
         def work(worker: int) -> None:
-            for i in range(worker, n, len(self.datas)):
+            while (i := next(queue)) < n:
                 out[i] = self._transition(
                     worker, initial[i], control[i], int(first_steps[i]), int(total_steps[i]),
                     0 if first_check is None else int(first_check[i]),

@@ -63,6 +63,11 @@ class Task(ABC):
         guess (the default)."""
         return None
 
+    @property
+    def look_ahead(self) -> int:
+        """How many stops ahead the trials may guess with ``guess`` (``run_trials``)."""
+        return 1
+
     def metrics(
         self, subset: ClosedSubset, q: np.ndarray, stats: LearningStats,
         rng: np.random.Generator,
@@ -108,6 +113,10 @@ class BackendTask(Task):
     def guess(self, data: NamedTuple, s: int, a: int) -> NamedTuple | None:
         guess = getattr(self.backend, "guess", None)
         return guess(data, s, a) if guess is not None else None
+
+    @property
+    def look_ahead(self) -> int:
+        return int(getattr(self.backend, "look_ahead", 1))
 
     def describe(self) -> dict[str, Any]:
         return self.backend.describe()

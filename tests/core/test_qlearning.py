@@ -214,7 +214,7 @@ def _guessing_step(data, s, a, s_next, env, rng):
 def test_a_guess_of_missing_transitions_changes_nothing_but_the_stops():
     # a right guess lets the loop find its next stop and have it computed in the same
     # batch; a wrong one costs a transition computed ahead; the learning is the same
-    def run(guess_kind):
+    def run(guess_kind, look_ahead=1):
         batches = []
 
         def provide(data, s, a, ahead=()):
@@ -237,11 +237,14 @@ def test_a_guess_of_missing_transitions_changes_nothing_but_the_stops():
         stats = run_trials((_guessing_step, _reset, _observe), data, q, NEXT, initial=0,
                            n_trials=300, max_steps=6, alpha=0.5, gamma=0.9, temperature=5.0,
                            env_size=1, rng=rng, provide=provide,
-                           guess=None if guess_kind == "none" else guess)
+                           guess=None if guess_kind == "none" else guess,
+                           look_ahead=look_ahead)
         return q, stats, rng.random(), batches
 
     plain, right, wrong = run("none"), run("right"), run("wrong")
-    for other in (right, wrong):
+    # three stops ahead: the copy guesses each stop it meets and goes on
+    right3, wrong3 = run("right", look_ahead=3), run("wrong", look_ahead=3)
+    for other in (right, wrong, right3, wrong3):
         np.testing.assert_array_equal(other[0], plain[0])
         assert other[1] == plain[1]  # every count: visits and uses feed the fitness
         assert other[2] == plain[2]
@@ -249,3 +252,12 @@ def test_a_guess_of_missing_transitions_changes_nothing_but_the_stops():
     assert all(len(b) == 1 for b in plain[3]) and len(plain[3]) == len(asked) >= 4
     assert len(right[3]) < len(plain[3])  # stops saved: a batch of two where guessed right
     assert any(len(b) == 2 for b in wrong[3])
+    assert max(len(b) for b in right3[3]) == 4 and len(right3[3]) < len(right[3])
+    assert max(len(b) for b in right[3]) == 2
+
+
+def test_look_ahead_must_be_positive():
+    with pytest.raises(ValueError, match="look_ahead"):
+        run_trials((_guessing_step, _reset, _observe), (REWARD, CODE), np.zeros((3, 1, 3)),
+                   NEXT, initial=0, n_trials=1, max_steps=1, alpha=0.5, gamma=0.9,
+                   temperature=1.0, env_size=1, rng=np.random.default_rng(0), look_ahead=0)

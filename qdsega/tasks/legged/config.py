@@ -222,6 +222,11 @@ class LeggedPhysicsConfig:
         "loop to its next stop and simulate that step in the same batch, on the second "
         "thread (qlearning.run_trials): the same results (tested); 33 % less generation "
         "time in selective seed 2's first 5 generations alone, 1.5 % more physics steps")
+    look_ahead: int = choice(
+        3, "with simulate_ahead, how many of the trials' next stops a copy of the loop finds "
+        "and guesses, all simulated in one batch (qlearning.run_trials), each thread taking the "
+        "next step when free: straight seed 0's first 6 generations alone took 50.7-51.7 s "
+        "against 54.1 at 1 (2.5 % more steps simulated); 5: 50.7-51.0 s, 4.2 % more")
     ahead_tumble_margin_m: float = choice(
         0.01, "the guess: a step whose support margin (search.support_margins) is below "
         "this tumbles, else it stands still: right for 95.6 % of the 3912 steps the first "
@@ -242,10 +247,10 @@ class LeggedPhysicsConfig:
         if min(self.lift_time_s, self.swing_time_s, self.lower_time_s) <= 0:
             raise ValueError("phase times must be > 0")
         if min(self.tolerance_deg, self.settle_timeout_s, self.rest_settle_s,
-               self.first_settle_s) <= 0 or self.nthread < 1 or self.check_every_steps < 1 \
-                or self.batch_limit < 1:
+               self.first_settle_s) <= 0 or min(self.nthread, self.check_every_steps,
+                                                self.look_ahead, self.batch_limit) < 1:
             raise ValueError("tolerances, settling times, the timeout, nthread, "
-                             "check_every_steps and batch_limit must be > 0")
+                             "check_every_steps, look_ahead and batch_limit must be > 0")
 
 
 #: settings added after runs were begun, at the value every run before them had (the
@@ -255,9 +260,10 @@ ADDED_LATER: Mapping[str, object] = MappingProxyType({
     "legged.heading_weight": 0.0,  # 2026-12-24: no heading term
     "physics.cached_touch_clearance_m": None,  # 2026-12-24: the continuous run's band
     "physics.cached_starts": "settled",  # 2026-12-24 (fifth session): the settled start alone
+    "physics.look_ahead": 1,  # 2026-12-24 (seventh session): one stop ahead
 })
 
 #: the physics section's fields that change how fast a result comes, never the result (each
 #: tested: a step's batch and threads, the check interval, the steps simulated ahead)
-SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "simulate_ahead", "ahead_tumble_margin_m",
-                      "batch_limit")
+SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "simulate_ahead", "look_ahead",
+                      "ahead_tumble_margin_m", "batch_limit")

@@ -244,6 +244,11 @@ class LeggedPhysics:
                 ahead: Sequence[tuple[int, int]] = ()) -> LeggedPhysicsData:
         return self._provide(data, [(s, a), *ahead])
 
+    @property
+    def look_ahead(self) -> int:
+        """How many stops ahead the trials guess (``LeggedPhysicsConfig.look_ahead``)."""
+        return self.config.look_ahead
+
     def guess(self, data: LeggedPhysicsData, s: int, a: int) -> LeggedPhysicsData | None:
         """The data with the missing step (s, a) guessed (``qlearning.run_trials``): it
         tumbles where its support margin is below ``ahead_tumble_margin_m`` or its stance

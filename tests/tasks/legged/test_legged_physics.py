@@ -569,6 +569,8 @@ def test_physics_config_refuses_bad_values() -> None:
         LeggedPhysicsConfig(nthread=0)
     with pytest.raises(ValueError, match="check_every_steps"):
         LeggedPhysicsConfig(check_every_steps=0)
+    with pytest.raises(ValueError, match="look_ahead"):
+        LeggedPhysicsConfig(look_ahead=0)
 
 
 # -- the experiment on the physics backend -----------------------------------------------
@@ -1065,3 +1067,4 @@ def test_steps_simulated_ahead_change_nothing_but_the_stops(look_ahead_trials) -
     assert out[True][2] == out[False][2]
     assert set(out[False][3]) == {1} and len(out[False][3]) >= 20
     assert len(out[True][3]) < 0.65 * len(out[False][3])  # measured: 122 of 240
+    assert max(out[True][3]) == 1 + LeggedPhysicsConfig().look_ahead  # stops guessed on
