@@ -174,7 +174,8 @@ class BatchRollout:
     def staged(self, initial: np.ndarray, control: np.ndarray, *, first_steps: np.ndarray,
                total_steps: np.ndarray,
                done: Callable[[int, np.ndarray, np.ndarray], bool],
-               first_check: np.ndarray | None = None
+               first_check: np.ndarray | None = None,
+               next_check: Callable[[int, int], int] | None = None,
                ) -> list[tuple[np.ndarray, np.ndarray]]:
         """Each transition's states and sensor rows, simulated until its verdict is known.
 
@@ -196,6 +197,11 @@ class BatchRollout:
                 known from its rows so far ``(k, nstate)``, ``(k, nsensordata)``.
             first_check: ``(n,)`` physics steps before which ``done`` cannot be true (its
                 first chunk runs at least that far, within the first stage); default 0.
+            next_check: ``next_check(i, k)``: after ``k`` rows of transition ``i``, the rows
+                (more than ``k``) at which ``done`` is next asked, a schedule of the robot's
+                own instead of ``first_check`` and chunks of ``chunk_steps`` (never past the
+                first stage's end or the timeout). The rows, and so the results, are the same
+                whatever the schedule; only the rows simulated past the verdict differ.
         Returns:
             Per transition, ``(states (k_i, nstate), sensordata (k_i, nsensordata))``,
             ``k_i`` the rows up to the chunk at which it was done, or to its timeout.
@@ -207,12 +213,19 @@ class BatchRollout:
         # 150), and a fixed share would leave one thread idle while the other runs on
         queue = itertools.count()
 
+        if first_check is not None and next_check is not None:
+            raise ValueError("give first_check or next_check, not both")
+        if next_check is None:
+            chunk = self.chunk_steps
+
+            def next_check(i: int, k: int) -> int:
+                return max(k + chunk, 0 if first_check is None else int(first_check[i]))
+
         def work(worker: int) -> None:
             while (i := next(queue)) < n:
                 out[i] = self._transition(
                     worker, initial[i], control[i], int(first_steps[i]), int(total_steps[i]),
-                    0 if first_check is None else int(first_check[i]),
-                    lambda st, sd, i=i: done(i, st, sd))
+                    lambda k, i=i: next_check(i, k), lambda st, sd, i=i: done(i, st, sd))
 
         workers = min(n, len(self.datas))
         if workers <= 1:
@@ -223,7 +236,7 @@ class BatchRollout:
         return out
 
     def _transition(self, worker: int, initial: np.ndarray, control: np.ndarray, first: int,
-                    total: int, first_check: int,
+                    total: int, next_check: Callable[[int], int],
                     done: Callable[[np.ndarray, np.ndarray], bool]
                     ) -> tuple[np.ndarray, np.ndarray]:
         """One transition on ``worker``'s data, in chunks (``staged``)."""
@@ -234,7 +247,7 @@ class BatchRollout:
         warmstart = np.zeros((1, model.nv))
         k = 0
         while k < total:
-            stop = min(max(k + self.chunk_steps, first_check), first if k < first else total)
+            stop = min(next_check(k), first if k < first else total)
             roll.rollout([model], [data], state, control[None, k:stop], skip_checks=True,
                          nstep=stop - k, initial_warmstart=warmstart,
                          state=states[None, k:stop], sensordata=sensordata[None, k:stop])

@@ -116,6 +116,34 @@ def test_staged_results_do_not_depend_on_threads_batch_or_chunks():
         np.testing.assert_array_equal(sc[:len(a)], sa)
 
 
+def test_a_schedule_of_checks_changes_no_row():
+    # a robot's own schedule (next_check) asks for the verdict at other rows: the same rows
+    model = mujoco.MjModel.from_xml_string(PENDULUM)
+    control = np.linspace(0.1, 2.0, 5)[:, None, None] * np.ones((5, 50, 1))
+    batch = BatchRollout(model, nthread=2, chunk_steps=3)
+    initial = np.stack([batch.state(mujoco.MjData(model))] * 5)
+    asked = []
+
+    def done(i, st, sd):
+        asked.append((i, len(st)))
+        return bool(abs(st[-1, 1] - control[i, 0, 0]) < 0.01)
+
+    steps = dict(first_steps=np.full(5, 20), total_steps=np.full(5, 50), done=done)
+    chunks = batch.staged(initial, control, **steps)
+    asked.clear()
+    irregular = batch.staged(initial, control, **steps,
+                             next_check=lambda i, k: k + 1 + (i + k) % 7)
+    assert {k for _, k in asked} - {20, 50} <= {k + 1 + (i + k) % 7 for i in range(5)
+                                                for k in range(50)}
+    for (a, sa), (b, sb) in zip(chunks, irregular, strict=True):
+        n = min(len(a), len(b))
+        np.testing.assert_array_equal(a[:n], b[:n])
+        np.testing.assert_array_equal(sa[:n], sb[:n])
+    with pytest.raises(ValueError, match="not both"):
+        batch.staged(initial, control, **steps, first_check=np.zeros(5, dtype=int),
+                     next_check=lambda i, k: k + 1)
+
+
 def test_both_robots_answer_a_physics_failure_as_diverged_and_count_it():
     """An absurd time step makes MuJoCo warn and reset the state (time goes back); both
     robots' lower agents answer DIVERGED and count it (the arm once took it for TIMEOUT)."""

@@ -214,9 +214,21 @@ class LeggedPhysicsConfig:
         "its batch ends, and the reference climb asks for thousands at once (the intact "
         "body's references peaked at 529 MB, 197 MB of it the process)")
     check_every_steps: int = choice(
-        25, "physics steps (100 ms) between checks of whether a step's verdict is known: "
-        "half the learning's new steps fall, most within 80 ms; a check costs ~0.3 ms. "
-        "Results do not depend on it (tested)")
+        25, "physics steps (100 ms) between checks of whether a step's verdict is known, "
+        "during the ramps: half the learning's new steps fall, most within 80 ms; a check "
+        "costs about 1.1 physics steps' time. Results depend on no check setting (tested)")
+    first_check_steps: int = choice(
+        19, "... but the first check comes after 19: half the learned steps that tumble have "
+        "by then (straight seed 0's first 3 generations: 2428 tumbles, rows 14-19-90 at the "
+        "minimum, median, 90th percentile; the cached count is 6 rows)")
+    arrival_check_after_steps: int = choice(
+        16, "from 16 physics steps past the ramps' end the check comes every "
+        "arrival_check_every_steps: the same generations' 1778 arrivals came 15-19-21 "
+        "steps after the ramps (10th, 50th, 90th percentile)")
+    arrival_check_every_steps: int = choice(
+        3, "... every 3 steps: on those 4204 steps this schedule simulates 7.1 % fewer rows "
+        "for 28 % more checks (a check ~1.1 physics steps' time), 0.946 of the cost of "
+        "checks every 25 (an offline sum over their verdict rows)")
     simulate_ahead: bool = choice(
         True, "when the trials stop at a missing step, guess its verdict, run a copy of the "
         "loop to its next stop and simulate that step in the same batch, on the second "
@@ -247,10 +259,14 @@ class LeggedPhysicsConfig:
         if min(self.lift_time_s, self.swing_time_s, self.lower_time_s) <= 0:
             raise ValueError("phase times must be > 0")
         if min(self.tolerance_deg, self.settle_timeout_s, self.rest_settle_s,
-               self.first_settle_s) <= 0 or min(self.nthread, self.check_every_steps,
-                                                self.look_ahead, self.batch_limit) < 1:
-            raise ValueError("tolerances, settling times, the timeout, nthread, "
-                             "check_every_steps, look_ahead and batch_limit must be > 0")
+               self.first_settle_s) <= 0:
+            raise ValueError("tolerances, settling times and the timeout must be > 0")
+        for name in ("nthread", "check_every_steps", "first_check_steps",
+                     "arrival_check_after_steps", "arrival_check_every_steps", "look_ahead",
+                     "batch_limit"):
+            least = 0 if name == "arrival_check_after_steps" else 1
+            if getattr(self, name) < least:
+                raise ValueError(f"{name} must be >= {least}, got {getattr(self, name)}")
 
 
 #: settings added after runs were begun, at the value every run before them had (the
@@ -260,10 +276,10 @@ ADDED_LATER: Mapping[str, object] = MappingProxyType({
     "legged.heading_weight": 0.0,  # 2026-12-24: no heading term
     "physics.cached_touch_clearance_m": None,  # 2026-12-24: the continuous run's band
     "physics.cached_starts": "settled",  # 2026-12-24 (fifth session): the settled start alone
-    "physics.look_ahead": 1,  # 2026-12-24 (seventh session): one stop ahead
 })
 
 #: the physics section's fields that change how fast a result comes, never the result (each
 #: tested: a step's batch and threads, the check interval, the steps simulated ahead)
-SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "simulate_ahead", "look_ahead",
-                      "ahead_tumble_margin_m", "batch_limit")
+SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "first_check_steps",
+                      "arrival_check_after_steps", "arrival_check_every_steps", "simulate_ahead",
+                      "look_ahead", "ahead_tumble_margin_m", "batch_limit")

@@ -364,8 +364,19 @@ class TransitionSimulator:
                                                                 int(outside[i]), rule)
             return seen.done(i) or fall[i] >= 0
 
+        # the verdict is asked for first where half the tumbles are known, then every
+        # check_every_steps, and often once the arrivals come (LeggedPhysicsConfig)
+        fine = np.ceil(ramp_end / self.dt - 1e-9).astype(int) + cfg.arrival_check_after_steps
+
+        def next_check(i: int, k: int) -> int:
+            if k < cfg.first_check_steps:
+                return cfg.first_check_steps
+            if k < fine[i]:
+                return min(k + cfg.check_every_steps, int(fine[i]))
+            return k + cfg.arrival_check_every_steps
+
         runs = self.batch.staged(np.asarray(initial), control, first_steps=first,
-                                 total_steps=total, done=done)
+                                 total_steps=total, done=done, next_check=next_check)
         out = []
         for i, (st, sd) in enumerate(runs):
             reached, healthy = seen.rows(i, len(st))

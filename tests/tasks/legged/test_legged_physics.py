@@ -518,6 +518,28 @@ def test_batches_cut_at_the_limit_give_the_same_steps_and_stances(intact: Legged
     assert whole.batch.mj_steps == cut.batch.mj_steps
 
 
+def test_the_check_schedule_changes_no_step_and_saves_rows(intact: LeggedPhysics) -> None:
+    # the verdict asked for at 19 rows and often after the ramps (the default) against every
+    # 25 rows (before 2026-12-24): the same steps, tumbling and arriving, fewer rows simulated
+    every25 = LeggedPhysicsConfig(first_check_steps=25, arrival_check_after_steps=10 ** 6)
+    sims = [TransitionSimulator(intact.model, CONFIG, config, np.zeros(N_LEGS, dtype=bool))
+            for config in (LeggedPhysicsConfig(), every25)]
+    rng = np.random.default_rng(12)
+    before = rng.integers(1, 5, (16, N_LEGS))
+    after = rng.integers(1, 5, (16, N_LEGS))
+    stances, _ = sims[0].rest_states(before)
+    settling = sims[0].batch.mj_steps
+    for options in ({}, {"keep_states": True, "stop_at_tumble": False, "rule": "continuous"}):
+        a, b = (sim.simulate(stances, before, after, **options) for sim in sims)
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x.end_state, y.end_state)
+            assert (x.reason, x.tumbled, x.duration) == (y.reason, y.tumbled, y.duration)
+            if options:
+                np.testing.assert_array_equal(x.states, y.states)
+        assert 0 < sum(x.tumbled for x in a) < len(a)  # both kinds of verdict
+    assert sims[0].batch.mj_steps - settling < 0.97 * sims[1].batch.mj_steps
+
+
 def test_step_kernel_composes_body_frame_steps_and_pays_reward_17() -> None:
     from qdsega.layered import Outcome
     from qdsega.tasks.legged.physics import LeggedPhysicsData, LeggedSteps
@@ -569,8 +591,13 @@ def test_physics_config_refuses_bad_values() -> None:
         LeggedPhysicsConfig(nthread=0)
     with pytest.raises(ValueError, match="check_every_steps"):
         LeggedPhysicsConfig(check_every_steps=0)
-    with pytest.raises(ValueError, match="look_ahead"):
-        LeggedPhysicsConfig(look_ahead=0)
+    for name in ("check_every_steps", "first_check_steps", "arrival_check_every_steps",
+                 "look_ahead", "batch_limit"):
+        with pytest.raises(ValueError, match=f"{name} must be >= 1, got 0"):
+            LeggedPhysicsConfig(**{name: 0})
+    LeggedPhysicsConfig(arrival_check_after_steps=0)  # checks from the ramps' end on
+    with pytest.raises(ValueError, match="arrival_check_after_steps must be >= 0, got -1"):
+        LeggedPhysicsConfig(arrival_check_after_steps=-1)
 
 
 # -- the experiment on the physics backend -----------------------------------------------
