@@ -50,10 +50,11 @@ BEFORE = {
 }
 
 
-def _physics_run(module, argv: list[str]) -> dict:
+def _physics_run(module, argv: list[str], keep: Path | None = None) -> dict:
     """Wall time, peak RSS and the last generation's work of one run in a fresh process, as
     a machine's first run: no reference of an earlier process stored (the legged robot
-    measures its references, ``reference_store``)."""
+    measures its references, ``reference_store``). ``keep``: where the run's directory is
+    moved to (its metrics, to compare with another run of the same seed), else deleted."""
     from qdsega.tasks.legged.reference import REFERENCES_DIR_ENV
 
     work = Path(tempfile.mkdtemp(prefix="qdsega-bench-"))
@@ -69,6 +70,10 @@ def _physics_run(module, argv: list[str]) -> dict:
         for column in ("cached_steps", "mj_steps"):
             if column in last:
                 out[column] = int(last[column])
+        if keep is not None:
+            keep.parent.mkdir(parents=True, exist_ok=True)
+            shutil.move(work / "run", keep)
+            out["kept_run"] = str(keep)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return out
@@ -125,18 +130,20 @@ def _legged_physics_argv(preset: str, seed: int, overrides: tuple[str, ...]) -> 
 
 
 def bench_arm_physics(case: str, preset: str, seed: int,
-                      overrides: tuple[str, ...] = ()) -> dict:
+                      overrides: tuple[str, ...] = (), keep: Path | None = None) -> dict:
     argv = _arm_physics_argv(case, preset, seed, overrides)
     return {"benchmark": "arm paper scale, physics backend", "case": case, "preset": preset,
             "seed": seed, "overrides": list(overrides), "generations": 50,
-            "trials_per_generation": 1000, **_physics_run(arm, argv), "target_wall_s": 240}
+            "trials_per_generation": 1000, **_physics_run(arm, argv, keep),
+            "target_wall_s": 240}
 
 
-def bench_legged_physics(preset: str, seed: int, overrides: tuple[str, ...] = ()) -> dict:
+def bench_legged_physics(preset: str, seed: int, overrides: tuple[str, ...] = (),
+                         keep: Path | None = None) -> dict:
     argv = _legged_physics_argv(preset, seed, overrides)
     return {"benchmark": "legged paper schedule, physics backend", "preset": preset,
             "seed": seed, "overrides": list(overrides), "generations": 200,
-            "trials_per_generation": 10_000, **_physics_run(legged, argv),
+            "trials_per_generation": 10_000, **_physics_run(legged, argv, keep),
             "target_wall_s": 780}
 
 
@@ -217,6 +224,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="passed to the arm-physics and legged-physics runs (repeatable), e.g. "
                         "the arm's speed variant physics.timestep_s=0.004 and "
                         "physics.record_every=2")
+    p.add_argument("--keep-runs", action="store_true",
+                   help="keep the arm-physics and legged-physics runs' directories in "
+                        "OUT/runs/PART (else deleted): their metrics, to compare a run with "
+                        "another of the same seed")
     args = p.parse_args(argv)
     which = [w for w in args.which.split(",") if w]
     known = ("arm", "legged", "physics-rates", "legged-physics-rates", "arm-physics",
@@ -240,6 +251,12 @@ def main(argv: list[str] | None = None) -> int:
                     [*run_argv(), "--out", str(args.out / "unused")]))
             except (ValueError, SystemExit) as err:
                 p.error(f"--override for {part}: {err}")
+    def kept(part: str) -> Path | None:
+        return args.out / "runs" / part if args.keep_runs else None
+
+    for part in ("arm-physics", "legged-physics"):
+        if part in which and args.keep_runs and kept(part).exists():
+            p.error(f"--keep-runs: {kept(part)} exists; move it away or choose another --out")
     result = {"machine": {"cpus": os.cpu_count(), "processor": platform.processor()},
               "versions": versions()}
     args.out.mkdir(parents=True, exist_ok=True)
@@ -250,10 +267,11 @@ def main(argv: list[str] | None = None) -> int:
         "legged-physics-rates": ("legged_physics_rates", bench_legged_physics_rates),
         "arm-physics": ("arm_physics",
                         lambda: bench_arm_physics(args.case, args.preset, args.seed,
-                                                  tuple(args.override))),
+                                                  tuple(args.override), kept("arm-physics"))),
         "legged-physics": ("legged_physics",
                            lambda: bench_legged_physics(args.preset, args.seed,
-                                                        tuple(args.override))),
+                                                        tuple(args.override),
+                                                        kept("legged-physics"))),
         "sweep": ("sweep", bench_sweep),
         "compare-arm": ("compare_arm", lambda: bench_compare_models("arm")),
         "compare-legged": ("compare_legged", lambda: bench_compare_models("legged")),

@@ -68,7 +68,8 @@ def test_overrides_reach_the_physics_runs_and_are_recorded(tmp_path, monkeypatch
 
     seen = []
     monkeypatch.setattr(benchmark, "_physics_run",
-                        lambda module, argv: seen.append(argv) or {"cold_wall_s": 1.0})
+                        lambda module, argv, keep=None: seen.append(argv) or
+                        {"cold_wall_s": 1.0})
     benchmark.main(["--which", "arm-physics", "--override", "physics.timestep_s=0.004",
                     "--override", "physics.record_every=2", "--out", str(tmp_path)])
     assert seen[0][-4:] == ["--override", "physics.timestep_s=0.004",
@@ -93,3 +94,25 @@ def test_overrides_reach_the_physics_runs_and_are_recorded(tmp_path, monkeypatch
            if "cold_wall_s" in line]
     assert row == ["| arm paper scale, physics backend --override physics.timestep_s=0.004 "
                    "--override physics.record_every=2 | cold_wall_s | 506.0 | 1.0 | 240.0 |"]
+
+
+def test_a_physics_run_is_kept_where_asked(tmp_path):
+    # --keep-runs: the timed run's directory stays, with the metrics it was timed on
+    import csv
+
+    from experiments import benchmark
+    from experiments import legged_leg_failure as legged
+
+    argv = ["--backend", "minimal", "--trials", "5", "--generations-before", "1",
+            "--generations-after", "1", "--quiet"]
+    out = benchmark._physics_run(legged, argv, keep=tmp_path / "runs" / "legged-physics")
+    kept = tmp_path / "runs" / "legged-physics"
+    assert out["kept_run"] == str(kept)
+    assert len(list(csv.DictReader(open(kept / "metrics.csv")))) == 2
+    assert benchmark._physics_run(legged, argv).get("kept_run") is None
+    # a kept run is never overwritten: one line, before anything runs
+    import pytest
+
+    with pytest.raises(SystemExit) as err:
+        benchmark.main(["--which", "legged-physics", "--keep-runs", "--out", str(tmp_path)])
+    assert err.value.code == 2
