@@ -50,6 +50,11 @@ BEFORE = {
 }
 
 
+#: the preset the physics runs' figures of ``BEFORE`` were measured under: a run of another
+#: preset is not set beside them (twice a README paragraph did, for `paper` against these)
+BEFORE_PRESET = {"legged_physics": "selective", "arm_physics": "selective"}
+
+
 def _physics_run(module, argv: list[str], keep: Path | None = None) -> dict:
     """Wall time, peak RSS and the last generation's work of one run in a fresh process, as
     a machine's first run: no reference of an earlier process stored (the legged robot
@@ -299,11 +304,16 @@ def before_and_now(result: dict) -> str:
     lines = ["| benchmark | figure | before | now | target |", "| --- | --- | --- | --- | --- |"]
     for (name, field), (before, target) in BEFORE.items():
         if name in result and field in result[name]:
-            # a variant's figure is not the default's: its overrides stand in the row
-            label = result[name]["benchmark"] + "".join(
-                f" --override {o}" for o in result[name].get("overrides", ()))
-            lines.append(f"| {label} | {field} | "
-                         f"{'-' if before is None else before} | {result[name][field]} | "
+            # a variant's figure is not the default's: its preset and overrides stand in
+            # the row, and a figure before of another preset only in brackets
+            preset = result[name].get("preset")
+            label = result[name]["benchmark"] + (f", preset {preset}" if preset else "") + \
+                "".join(f" --override {o}" for o in result[name].get("overrides", ()))
+            then = "-" if before is None else str(before)
+            measured_under = BEFORE_PRESET.get(name)
+            if before is not None and preset and measured_under and preset != measured_under:
+                then = f"- ({measured_under}: {before})"
+            lines.append(f"| {label} | {field} | {then} | {result[name][field]} | "
                          f"{'-' if target is None else target} |")
     return "\n".join(lines)
 

@@ -23,6 +23,10 @@ def test_table_shows_what_was_measured_beside_the_figure_before():
         in table
     assert any("peak_rss_mb | - | 400.0 | 1000.0" in line for line in table)
     assert len(table) == 4  # only what ran
+    # a run of the preset the figure before was measured under stands beside it
+    selective = {"legged_physics": {**result["legged_physics"], "preset": "selective"}}
+    assert "| legged paper schedule, physics backend, preset selective | cold_wall_s | " \
+        "1586.0 | 700.0 | 780.0 |" in before_and_now(selective).splitlines()
     assert all(target is None or target > 0 for _, target in BEFORE.values())
 
 
@@ -92,8 +96,10 @@ def test_overrides_reach_the_physics_runs_and_are_recorded(tmp_path, monkeypatch
     # the variant's row says it is one
     row = [line for line in before_and_now(read_json(tmp_path / "benchmark.json")).splitlines()
            if "cold_wall_s" in line]
-    assert row == ["| arm paper scale, physics backend --override physics.timestep_s=0.004 "
-                   "--override physics.record_every=2 | cold_wall_s | 506.0 | 1.0 | 240.0 |"]
+    # (and its preset, paper, is not the one the figure before was measured under)
+    assert row == ["| arm paper scale, physics backend, preset paper --override "
+                   "physics.timestep_s=0.004 --override physics.record_every=2 | cold_wall_s "
+                   "| - (selective: 506.0) | 1.0 | 240.0 |"]
 
 
 def test_a_physics_run_is_kept_where_asked(tmp_path):
