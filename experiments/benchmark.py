@@ -50,9 +50,10 @@ BEFORE = {
 }
 
 
-#: the preset the physics runs' figures of ``BEFORE`` were measured under: a run of another
-#: preset is not set beside them (twice a README paragraph did, for `paper` against these)
-BEFORE_PRESET = {"legged_physics": "selective", "arm_physics": "selective"}
+#: the run the physics figures of ``BEFORE`` were measured on: a run of another preset, seed
+#: or case is not set beside them (twice a README paragraph did, for `paper` against these)
+BEFORE_RUN = {"legged_physics": {"preset": "selective", "seed": 0},
+              "arm_physics": {"preset": "selective", "seed": 0, "case": "goal"}}
 
 
 def _physics_run(module, argv: list[str], keep: Path | None = None) -> dict:
@@ -310,9 +311,10 @@ def before_and_now(result: dict) -> str:
             label = result[name]["benchmark"] + (f", preset {preset}" if preset else "") + \
                 "".join(f" --override {o}" for o in result[name].get("overrides", ()))
             then = "-" if before is None else str(before)
-            measured_under = BEFORE_PRESET.get(name)
-            if before is not None and preset and measured_under and preset != measured_under:
-                then = f"- ({measured_under}: {before})"
+            measured_on = BEFORE_RUN.get(name, {})
+            if before is not None and any(result[name].get(k, v) != v
+                                          for k, v in measured_on.items()):
+                then = f"- ({', '.join(f'{k} {v}' for k, v in measured_on.items())}: {before})"
             lines.append(f"| {label} | {field} | {then} | {result[name][field]} | "
                          f"{'-' if target is None else target} |")
     return "\n".join(lines)

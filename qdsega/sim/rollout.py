@@ -248,6 +248,8 @@ class BatchRollout:
         k = 0
         while k < total:
             stop = min(next_check(k), first if k < first else total)
+            if stop <= k:
+                raise ValueError(f"next_check gave {stop} rows after {k}: it must move on")
             roll.rollout([model], [data], state, control[None, k:stop], skip_checks=True,
                          nstep=stop - k, initial_warmstart=warmstart,
                          state=states[None, k:stop], sensordata=sensordata[None, k:stop])

@@ -254,6 +254,10 @@ def test_a_guess_of_missing_transitions_changes_nothing_but_the_stops():
     assert any(len(b) == 2 for b in wrong[3])
     assert max(len(b) for b in right3[3]) == 4 and len(right3[3]) < len(right[3])
     assert max(len(b) for b in right[3]) == 2
+    # right guesses and an exact copy of the generator: the copy meets the real loop's
+    # stops, so every batch but the trials' last is full
+    assert all(len(b) == 4 for b in right3[3][:-1])
+    assert all(len(b) == 2 for b in right[3][:-1])
 
 
 def test_look_ahead_must_be_positive():

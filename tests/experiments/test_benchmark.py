@@ -27,6 +27,8 @@ def test_table_shows_what_was_measured_beside_the_figure_before():
     selective = {"legged_physics": {**result["legged_physics"], "preset": "selective"}}
     assert "| legged paper schedule, physics backend, preset selective | cold_wall_s | " \
         "1586.0 | 700.0 | 780.0 |" in before_and_now(selective).splitlines()
+    seed3 = {"legged_physics": {**selective["legged_physics"], "seed": 3}}
+    assert "| - (preset selective, seed 0: 1586.0) | 700.0 |" in before_and_now(seed3)
     assert all(target is None or target > 0 for _, target in BEFORE.values())
 
 
@@ -99,7 +101,7 @@ def test_overrides_reach_the_physics_runs_and_are_recorded(tmp_path, monkeypatch
     # (and its preset, paper, is not the one the figure before was measured under)
     assert row == ["| arm paper scale, physics backend, preset paper --override "
                    "physics.timestep_s=0.004 --override physics.record_every=2 | cold_wall_s "
-                   "| - (selective: 506.0) | 1.0 | 240.0 |"]
+                   "| - (preset selective, seed 0, case goal: 506.0) | 1.0 | 240.0 |"]
 
 
 def test_a_physics_run_is_kept_where_asked(tmp_path):

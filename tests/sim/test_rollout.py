@@ -132,13 +132,20 @@ def test_a_schedule_of_checks_changes_no_row():
     chunks = batch.staged(initial, control, **steps)
     asked.clear()
     irregular = batch.staged(initial, control, **steps,
-                             next_check=lambda i, k: k + 1 + (i + k) % 7)
-    assert {k for _, k in asked} - {20, 50} <= {k + 1 + (i + k) % 7 for i in range(5)
-                                                for k in range(50)}
+                             next_check=lambda i, k: k + 3 + 2 * ((i + k) % 3))
+    for i, (st, _) in enumerate(irregular):
+        # the schedule by hand, cut at the first stage's end (20) and at the timeout (50)
+        k, expected = 0, []
+        while k < len(st):
+            k = min(k + 3 + 2 * ((i + k) % 3), 20 if k < 20 else 50)
+            expected.append(k)
+        assert sorted(n for j, n in asked if j == i) == expected
     for (a, sa), (b, sb) in zip(chunks, irregular, strict=True):
         n = min(len(a), len(b))
         np.testing.assert_array_equal(a[:n], b[:n])
         np.testing.assert_array_equal(sa[:n], sb[:n])
+    with pytest.raises(ValueError, match="must move on"):
+        batch.staged(initial, control, **steps, next_check=lambda i, k: k)
     with pytest.raises(ValueError, match="not both"):
         batch.staged(initial, control, **steps, first_check=np.zeros(5, dtype=int),
                      next_check=lambda i, k: k + 1)

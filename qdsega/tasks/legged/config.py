@@ -216,10 +216,10 @@ class LeggedPhysicsConfig:
     check_every_steps: int = choice(
         25, "physics steps (100 ms) between checks of whether a step's verdict is known, "
         "during the ramps: half the learning's new steps fall, most within 80 ms; a check "
-        "costs about 1.1 physics steps' time. Results depend on no check setting (tested)")
+        "costs about 1.1-1.5 physics steps' time. Results depend on no check setting (tested)")
     first_check_steps: int = choice(
         19, "... but the first check comes after 19: half the learned steps that tumble have "
-        "by then (straight seed 0's first 3 generations: 2428 tumbles, rows 14-19-90 at the "
+        "by then (straight seed 0's first 3 generations: 2426 tumbles, rows 14-19-90 at the "
         "minimum, median, 90th percentile; the cached count is 6 rows)")
     arrival_check_after_steps: int = choice(
         16, "from 16 physics steps past the ramps' end the check comes every "
@@ -228,12 +228,13 @@ class LeggedPhysicsConfig:
     arrival_check_every_steps: int = choice(
         3, "... every 3 steps: on those 4204 steps this schedule simulates 7.1 % fewer rows "
         "for 28 % more checks (a check ~1.1 physics steps' time), 0.946 of the cost of "
-        "checks every 25 (an offline sum over their verdict rows)")
+        "checks every 25 (0.957 at 2 steps' time; an offline sum over their verdict rows)")
     simulate_ahead: bool = choice(
         True, "when the trials stop at a missing step, guess its verdict, run a copy of the "
-        "loop to its next stop and simulate that step in the same batch, on the second "
-        "thread (qlearning.run_trials): the same results (tested); 33 % less generation "
-        "time in selective seed 2's first 5 generations alone, 1.5 % more physics steps")
+        "loop to its next stop (look_ahead: its next few) and simulate those steps in the "
+        "same batch on the two threads (qlearning.run_trials): the same results (tested); "
+        "at one stop ahead 33 % less generation time in selective seed 2's first 5 "
+        "generations alone, 1.5 % more physics steps (2026-12-22)")
     look_ahead: int = choice(
         3, "with simulate_ahead, how many of the trials' next stops a copy of the loop finds "
         "and guesses, all simulated in one batch (qlearning.run_trials), each thread taking the "

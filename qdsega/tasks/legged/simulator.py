@@ -360,7 +360,9 @@ class TransitionSimulator:
                            self.qvel_col, cfg.velocity_tolerance, self.root_col,
                            cfg.body_speed_tolerance)
             if stop_at_tumble:
-                fall[i], kind[i], outside[i] = self.tumble_scan(sd, held_up[i], k0,
+                # the rows after a physics failure are MuJoCo's reset, not the robot's
+                healthy = sd if seen.unhealthy[i] < 0 else sd[:seen.unhealthy[i]]
+                fall[i], kind[i], outside[i] = self.tumble_scan(healthy, held_up[i], k0,
                                                                 int(outside[i]), rule)
             return seen.done(i) or fall[i] >= 0
 
@@ -385,7 +387,7 @@ class TransitionSimulator:
                 lambda row, sd=sd: saturated(sd[row], self.torque_adr, self.torque_limit,
                                              cfg.saturation_fraction))
             if not stop_at_tumble:
-                fall[i], kind[i] = self.tumble(sd, held_up[i], rule)
+                fall[i], kind[i] = self.tumble(sd[:int(healthy.sum())], held_up[i], rule)
             tumbled = 0 <= fall[i] <= end or (fall[i] >= 0 and reason != LowerAgentReason.REACHED)
             if tumbled and stop_at_tumble and reason != LowerAgentReason.DIVERGED:
                 end, reason = int(fall[i]), LowerAgentReason.REACHED
