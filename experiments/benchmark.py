@@ -257,6 +257,7 @@ def main(argv: list[str] | None = None) -> int:
                     [*run_argv(), "--out", str(args.out / "unused")]))
             except (ValueError, SystemExit) as err:
                 p.error(f"--override for {part}: {err}")
+
     def kept(part: str) -> Path | None:
         return args.out / "runs" / part if args.keep_runs else None
 

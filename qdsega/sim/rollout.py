@@ -206,13 +206,6 @@ class BatchRollout:
             Per transition, ``(states (k_i, nstate), sensordata (k_i, nsensordata))``,
             ``k_i`` the rows up to the chunk at which it was done, or to its timeout.
         """
-        n = len(initial)
-        out: list[tuple[np.ndarray, np.ndarray]] = [None] * n  # type: ignore[list-item]
-        # each worker takes the next transition when it is free (``next`` of a count is
-        # atomic): transitions differ in length tenfold (a fall at 20 rows, an arrival at
-        # 150), and a fixed share would leave one thread idle while the other runs on
-        queue = itertools.count()
-
         if first_check is not None and next_check is not None:
             raise ValueError("give first_check or next_check, not both")
         if next_check is None:
@@ -220,6 +213,13 @@ class BatchRollout:
 
             def next_check(i: int, k: int) -> int:
                 return max(k + chunk, 0 if first_check is None else int(first_check[i]))
+
+        n = len(initial)
+        out: list[tuple[np.ndarray, np.ndarray]] = [None] * n  # type: ignore[list-item]
+        # each worker takes the next transition when it is free (``next`` of a count is
+        # atomic under the GIL): transitions differ in length tenfold (a fall at 20 rows, an
+        # arrival at 150), and a fixed share would leave one thread idle while the other runs
+        queue = itertools.count()
 
         def work(worker: int) -> None:
             while (i := next(queue)) < n:

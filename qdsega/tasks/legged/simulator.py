@@ -361,8 +361,8 @@ class TransitionSimulator:
                            cfg.body_speed_tolerance)
             if stop_at_tumble:
                 # the rows after a physics failure are MuJoCo's reset, not the robot's
-                healthy = sd if seen.unhealthy[i] < 0 else sd[:seen.unhealthy[i]]
-                fall[i], kind[i], outside[i] = self.tumble_scan(healthy, held_up[i], k0,
+                sensed = sd if seen.unhealthy[i] < 0 else sd[:seen.unhealthy[i]]
+                fall[i], kind[i], outside[i] = self.tumble_scan(sensed, held_up[i], k0,
                                                                 int(outside[i]), rule)
             return seen.done(i) or fall[i] >= 0
 
