@@ -23,8 +23,7 @@ written once:
 
 from __future__ import annotations
 
-import itertools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -176,6 +175,7 @@ class BatchRollout:
                done: Callable[[int, np.ndarray, np.ndarray], bool],
                first_check: np.ndarray | None = None,
                next_check: Callable[[int, int], int] | None = None,
+               order: Sequence[int] | None = None,
                ) -> list[tuple[np.ndarray, np.ndarray]]:
         """Each transition's states and sensor rows, simulated until its verdict is known.
 
@@ -202,6 +202,10 @@ class BatchRollout:
                 own instead of ``first_check`` and chunks of ``chunk_steps`` (never past the
                 first stage's end or the timeout). The rows, and so the results, are the same
                 whatever the schedule; only the rows simulated past the verdict differ.
+            order: the order in which the threads take the transitions (a permutation of
+                ``range(n)``; default as given): the ones expected to run longest first, so
+                that a short one, not a long one, is what runs alone at the batch's end. The
+                results are the same in any order.
         Returns:
             Per transition, ``(states (k_i, nstate), sensordata (k_i, nsensordata))``,
             ``k_i`` the rows up to the chunk at which it was done, or to its timeout.
@@ -215,14 +219,18 @@ class BatchRollout:
                 return max(k + chunk, 0 if first_check is None else int(first_check[i]))
 
         n = len(initial)
+        if order is None:
+            order = range(n)
+        elif sorted(order) != list(range(n)):
+            raise ValueError(f"order must be a permutation of range({n}), got {list(order)}")
         out: list[tuple[np.ndarray, np.ndarray]] = [None] * n  # type: ignore[list-item]
-        # each worker takes the next transition when it is free (``next`` of a count is
+        # each worker takes the next transition when it is free (``next`` of an iterator is
         # atomic under the GIL): transitions differ in length tenfold (a fall at 20 rows, an
         # arrival at 150), and a fixed share would leave one thread idle while the other runs
-        queue = itertools.count()
+        queue = iter(order)
 
         def work(worker: int) -> None:
-            while (i := next(queue)) < n:
+            while (i := next(queue, None)) is not None:
                 out[i] = self._transition(
                     worker, initial[i], control[i], int(first_steps[i]), int(total_steps[i]),
                     lambda k, i=i: next_check(i, k), lambda st, sd, i=i: done(i, st, sd))

@@ -151,6 +151,36 @@ def test_a_schedule_of_checks_changes_no_row():
                      next_check=lambda i, k: k + 1)
 
 
+def test_the_threads_take_transitions_in_the_order_given_and_the_rows_do_not_change():
+    model = mujoco.MjModel.from_xml_string(PENDULUM)
+    control = np.linspace(0.1, 2.0, 5)[:, None, None] * np.ones((5, 50, 1))
+    started = []
+
+    def done(i, st, sd):
+        if len(st) == 3:  # its first check: the order in which the transitions begin
+            started.append(i)
+        return bool(abs(st[-1, 1] - control[i, 0, 0]) < 0.01)
+
+    steps = dict(first_steps=np.full(5, 20), total_steps=np.full(5, 50), done=done)
+    one = BatchRollout(model, nthread=1, chunk_steps=3)
+    initial = np.stack([one.state(mujoco.MjData(model))] * 5)
+    given = one.staged(initial, control, **steps)
+    assert started == [0, 1, 2, 3, 4]
+    started.clear()
+    reordered = one.staged(initial, control, **steps, order=[3, 0, 4, 1, 2])
+    assert started == [3, 0, 4, 1, 2]
+    two = BatchRollout(model, nthread=2, chunk_steps=3).staged(initial, control, **steps,
+                                                                order=[4, 3, 2, 1, 0])
+    for (a, sa), (b, sb), (c, sc) in zip(given, reordered, two, strict=True):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(sa, sb)
+        np.testing.assert_array_equal(a, c)
+        np.testing.assert_array_equal(sa, sc)
+    for bad in ([0, 1, 2, 3], [0, 1, 2, 3, 3], [0, 1, 2, 3, 5]):
+        with pytest.raises(ValueError, match="permutation"):
+            one.staged(initial, control, **steps, order=bad)
+
+
 def test_both_robots_answer_a_physics_failure_as_diverged_and_count_it():
     """An absurd time step makes MuJoCo warn and reset the state (time goes back); both
     robots' lower agents answer DIVERGED and count it (the arm once took it for TIMEOUT)."""

@@ -145,6 +145,9 @@ class LeggedPhysics:
         self.arrivals: dict[bytes, np.ndarray | None] = {}
         self._reference: dict[str, Any] | None = None
         self._screen: tuple | None = None  # guess's support screen: hips, feet, swing, com
+        # the steps ``guess`` said tumble or stand since the last simulated batch: the order
+        # in which the batch's threads take them (``TransitionSimulator.simulate``)
+        self._guessed: dict[bytes, bool] = {}
 
     def step_kernel(self) -> Any:
         return _step
@@ -203,7 +206,9 @@ class LeggedPhysics:
         before = np.array([b for b, _ in run.values()])
         after = np.array([a for _, a in run.values()])
         initial = np.stack([self.stances[transition_key(b)][0] for b in before])
-        results = sim.simulate(initial, before, after)
+        guessed, self._guessed = self._guessed, {}
+        results = sim.simulate(initial, before, after,
+                               expect_fall=np.array([guessed.get(k, False) for k in run]))
         worse = worse_from_arrivals(self, before, after, results) \
             if self.config.cached_starts == "settled_and_arrived" else {}
         for i, (key, init, res) in enumerate(zip(run, initial, results, strict=True)):
@@ -264,6 +269,7 @@ class LeggedPhysics:
                           np.where(broken, 0, before), *self._screen)[0]
         stance = self.stances.get(transition_key(before))
         falls = margin < self.config.ahead_tumble_margin_m or (stance is not None and stance[1])
+        self._guessed[transition_key(before, after)] = bool(falls)
         pair_index = data.pair_index.copy()
         pair_index[s, a] = GUESS_TUMBLES if falls else GUESS_STANDS
         return data._replace(pair_index=pair_index)

@@ -32,6 +32,7 @@ from typing import Literal, NamedTuple
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from qdsega.layered import LowerAgentReason
 from qdsega.sim.models import load_mjcf
@@ -74,6 +75,20 @@ def cosine_ramp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray, start: np.ndarray
     """Setpoints ``(len(t), n)`` moving from q0 to q1 over [start, start + duration]."""
     tau = np.clip((np.asarray(t)[:, None] - start[None, :]) / duration, 0.0, 1.0)
     return q0 + (q1 - q0) * 0.5 * (1.0 - np.cos(np.pi * tau))
+
+
+@njit(cache=True)
+def _setpoints(ramps, swing_cols, lift_cols, s0, s1, l0, l1, ctrl_swing, ctrl_lift, out):
+    """``out[k, ctrl_swing[j]] = s0 + (s1 - s0) * 0.5 * ramps[k, swing_cols[j]]`` for every
+    row ``k`` of ``out`` and working leg ``j``, and likewise the lift: ``cosine_ramp``'s
+    arithmetic in its order, so the setpoints are numpy's bit for bit (tested), without
+    numpy's temporaries (a step's setpoints cost 55-90 us in numpy, most of the Python
+    around a step's simulation; issue 15)."""
+    for k in range(out.shape[0]):
+        row = ramps[k]
+        for j in range(s0.shape[0]):
+            out[k, ctrl_swing[j]] = s0[j] + (s1[j] - s0[j]) * 0.5 * row[swing_cols[j]]
+            out[k, ctrl_lift[j]] = l0[j] + (l1[j] - l0[j]) * 0.5 * row[lift_cols[j]]
 
 
 def torso_pose(state: np.ndarray, qpos_adr: int) -> tuple[float, float, float]:
@@ -163,9 +178,10 @@ class TransitionSimulator:
         self.touch_z = radius + config.touch_clearance_m
         cached = config.cached_touch_clearance_m
         self.cached_touch_z = self.touch_z if cached is None else radius + cached
-        # ``_ramps``: the column of each (start, duration) kept so far
+        # ``_ramp_columns``: the column of each (start, duration) kept so far
         self._ramp_index: dict[tuple[float, float], int] = {}
         self._ramp_matrix = np.zeros((0, 0))
+        self._swing_time = np.full(len(self.working), config.swing_time_s)
         self.torque_limit = np.array([model.actuator_forcerange[model.actuator(
             f"{kind}{leg}").id, 1] for leg in legs for kind in ("swing", "lift")])
 
@@ -217,24 +233,27 @@ class TransitionSimulator:
             lowering, cfg.lower_time_s, cfg.lift_time_s), end, support_first=True)
 
     def control(self, before: np.ndarray, after: np.ndarray, n_steps: int,
-                plan: StepPlan | None = None) -> np.ndarray:
+                plan: StepPlan | None = None, *, out: np.ndarray | None = None) -> np.ndarray:
         """``(n_steps, nu)`` setpoints of the step before -> after (``plan``, made here if
-        not given): ``cosine_ramp`` of each working leg's swing and lift, bit for bit."""
+        not given): ``cosine_ramp`` of each working leg's swing and lift, bit for bit.
+        Written into ``out`` ``(n_steps, nu)`` if given (zeros where no working leg's
+        servo is)."""
         s0, l0 = self.targets(before)
         s1, l1 = self.targets(after)
         plan = self.plan(before, after) if plan is None else plan
-        ctrl = np.zeros((n_steps, self.model.nu))
-        swing_time = np.full(s0.size, self.config.swing_time_s)
-        ctrl[:, self.ctrl_swing] = s0 + (s1 - s0) * 0.5 * self._ramps(
-            plan.swing_start, swing_time, n_steps)
-        ctrl[:, self.ctrl_lift] = l0 + (l1 - l0) * 0.5 * self._ramps(
-            plan.lift_start, plan.lift_time, n_steps)
+        ctrl = np.zeros((n_steps, self.model.nu)) if out is None else out
+        swing = self._ramp_columns(plan.swing_start, self._swing_time, n_steps)
+        lift = self._ramp_columns(plan.lift_start, plan.lift_time, n_steps)
+        _setpoints(self._ramp_matrix, swing, lift, s0, s1, l0, l1, self.ctrl_swing,
+                   self.ctrl_lift, ctrl)
         return ctrl
 
-    def _ramps(self, start: np.ndarray, duration: np.ndarray, n_steps: int) -> np.ndarray:
-        """``(n_steps, len(start))``: ``1 - cos(pi tau)`` of ``cosine_ramp`` for each
-        (start, duration), from kept columns: a run asks for a handful of distinct ramps
-        thousands of times, and computing them was a fifth of a step's time (issue 15)."""
+    def _ramp_columns(self, start: np.ndarray, duration: np.ndarray, n_steps: int
+                      ) -> np.ndarray:
+        """The columns of ``_ramp_matrix`` ``(rows >= n_steps, n_kept)`` that hold
+        ``1 - cos(pi tau)`` of ``cosine_ramp`` for each (start, duration), adding the missing
+        ones: a run asks for a handful of distinct ramps thousands of times, and computing
+        them was a fifth of a step's time (issue 15)."""
         index = self._ramp_index
         keys = list(zip(start.tolist(), duration.tolist(), strict=True))
         if any(k not in index for k in keys) or n_steps > self._ramp_matrix.shape[0]:
@@ -246,7 +265,7 @@ class TransitionSimulator:
             starts, durations = (np.array(v) for v in zip(*index, strict=True))
             self._ramp_matrix = cosine_ramp(np.zeros(len(index)), np.full(len(index), 2.0),
                                             times, starts, durations[None, :])
-        return self._ramp_matrix[:n_steps, [index[k] for k in keys]]
+        return np.array([index[k] for k in keys], dtype=np.int64)
 
     # -- physics ------------------------------------------------------------------------
     def held_up(self, control: np.ndarray) -> np.ndarray:
@@ -313,7 +332,8 @@ class TransitionSimulator:
 
     def simulate(self, initial: np.ndarray, before: np.ndarray, after: np.ndarray, *,
                  keep_states: bool = False, stop_at_tumble: bool = True,
-                 rule: Rule = "cached") -> list[Transition]:
+                 rule: Rule = "cached", expect_fall: np.ndarray | None = None
+                 ) -> list[Transition]:
         """Simulate the steps ``before[i] -> after[i]`` (leg states 1-4) from ``initial[i]``,
         each alone until its verdict is known (``BatchRollout.staged``): its result does not
         depend on the batch it is in.
@@ -327,6 +347,11 @@ class TransitionSimulator:
 
         At most ``batch_limit`` steps are simulated at a time, so that the rows a batch
         holds stay bounded (a step's result does not depend on its batch, tested).
+
+        ``expect_fall`` ``(n,)`` (optional): which steps are expected to tumble early (a
+        guess; ``LeggedPhysics.guess``). The threads take the others first, the longest
+        ramps first, so that a short step, not a long one, runs alone at a batch's end; the
+        results are the same in any order.
         """
         cfg = self.config
         n = len(initial)
@@ -336,14 +361,17 @@ class TransitionSimulator:
                                            before[k:k + cfg.batch_limit],
                                            after[k:k + cfg.batch_limit],
                                            keep_states=keep_states,
-                                           stop_at_tumble=stop_at_tumble, rule=rule)]
+                                           stop_at_tumble=stop_at_tumble, rule=rule,
+                                           expect_fall=None if expect_fall is None else
+                                           expect_fall[k:k + cfg.batch_limit])]
         plans = [self.plan(b, a) for b, a in zip(before, after, strict=True)]
         ramp_end = np.array([plan.end for plan in plans])
         first = np.ceil((ramp_end + min(cfg.first_settle_s, cfg.settle_timeout_s)) / self.dt)
         first = first.astype(int) + 1
         total = np.ceil((ramp_end + cfg.settle_timeout_s) / self.dt).astype(int) + 1
-        control = np.stack([self.control(b, a, int(total.max()), plan) for b, a, plan in
-                            zip(before, after, plans, strict=True)])
+        control = np.zeros((n, int(total.max()), self.model.nu))
+        for b, a, plan, out in zip(before, after, plans, control, strict=True):
+            self.control(b, a, len(out), plan, out=out)
         goal = [self.joint_targets(a) for a in after]
         held_up = [self.held_up(c) for c in control]
         t_start = [float(x[0]) for x in initial]
@@ -377,8 +405,14 @@ class TransitionSimulator:
                 return min(k + cfg.check_every_steps, int(fine[i]))
             return k + cfg.arrival_check_every_steps
 
+        falls = np.zeros(n, bool) if expect_fall is None else np.asarray(expect_fall, bool)
+        # longest first: a step that stands runs to its ramps' end and settles (~140 rows),
+        # one that falls mostly stops within ~20 (a batch's makespan 0.96 of the order given,
+        # offline on recorded learning batches)
+        order = sorted(range(n), key=lambda i: (bool(falls[i]), -ramp_end[i], i))
         runs = self.batch.staged(np.asarray(initial), control, first_steps=first,
-                                 total_steps=total, done=done, next_check=next_check)
+                                 total_steps=total, done=done, next_check=next_check,
+                                 order=order)
         out = []
         for i, (st, sd) in enumerate(runs):
             reached, healthy = seen.rows(i, len(st))

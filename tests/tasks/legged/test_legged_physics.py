@@ -18,7 +18,7 @@ from qdsega.sim.cache import transition_key
 from qdsega.sim.models import model_dir
 from qdsega.sim.rollout import STATE_SPEC
 from qdsega.tasks.legged.config import N_LEGS, LeggedConfig, LeggedPhysicsConfig
-from qdsega.tasks.legged.physics import LeggedPhysics
+from qdsega.tasks.legged.physics import GUESS_STANDS, GUESS_TUMBLES, LeggedPhysics
 from qdsega.tasks.legged.presets import PRESETS
 from qdsega.tasks.legged.reference import continuous_run, initial_stance, reached
 from qdsega.tasks.legged.simulator import (
@@ -492,6 +492,31 @@ def test_step_result_does_not_depend_on_its_batch(intact: LeggedPhysics) -> None
         alone = sim.simulate(init[i:i + 1], before[i:i + 1], after[i:i + 1])[0]
         np.testing.assert_array_equal(alone.end_state, together[i].end_state)
         assert alone.reason == together[i].reason and alone.tumbled == together[i].tumbled
+
+
+def test_steps_expected_to_stand_go_first_longest_ramps_first_and_change_nothing(
+        intact: LeggedPhysics, monkeypatch) -> None:
+    # the threads take a batch's steps longest first (expect_fall: the guesses' hint), so
+    # that a short one runs alone at the batch's end; the steps are the same in any order
+    sim = intact.simulator
+    rng = np.random.default_rng(9)
+    before = np.ones((6, N_LEGS), dtype=np.int64)
+    after = rng.integers(1, 5, (6, N_LEGS))
+    init = np.repeat(intact.rest_state(before[0])[None], 6, axis=0)
+    hint = np.array([True, False, True, False, False, True])
+    orders = []
+    staged = sim.batch.staged
+    monkeypatch.setattr(sim.batch, "staged", lambda *a, order, **k: (
+        orders.append(list(order)), staged(*a, order=order, **k))[1])
+    plain, hinted = sim.simulate(init, before, after), sim.simulate(init, before, after,
+                                                                    expect_fall=hint)
+    ramp_end = [sim.plan(b, a).end for b, a in zip(before, after, strict=True)]
+    assert orders[0] == sorted(range(6), key=lambda i: (-ramp_end[i], i))
+    assert orders[1] == sorted(range(6), key=lambda i: (hint[i], -ramp_end[i], i))
+    assert orders[0] != orders[1]
+    for x, y in zip(plain, hinted, strict=True):
+        np.testing.assert_array_equal(x.end_state, y.end_state)
+        assert (x.reason, x.tumbled, x.duration) == (y.reason, y.tumbled, y.duration)
 
 
 def test_batches_cut_at_the_limit_give_the_same_steps_and_stances(intact: LeggedPhysics
@@ -1095,3 +1120,32 @@ def test_steps_simulated_ahead_change_nothing_but_the_stops(look_ahead_trials) -
     assert set(out[False][3]) == {1} and len(out[False][3]) >= 20
     assert len(out[True][3]) < 0.65 * len(out[False][3])  # measured: 122 of 240
     assert max(out[True][3]) == 1 + LeggedPhysicsConfig().look_ahead  # stops guessed on
+
+
+def test_the_guesses_tell_the_batch_which_steps_should_fall_first(monkeypatch) -> None:
+    # LeggedPhysics.guess keeps each guessed step's verdict, and the batch that simulates
+    # them gets it as expect_fall (the order only; once used, it is dropped)
+    from qdsega.subset import build_closed_subset
+    from qdsega.tasks.legged.task import LeggedTask
+
+    task = LeggedTask.physics(CONFIG, (), LeggedPhysicsConfig(), evaluation_steps=STEPS)
+    physics = task.backend
+    genes = np.random.default_rng(4).integers(0, 4, (12, N_LEGS))
+    subset = build_closed_subset(genes, task.initial_state, task.reach)
+    data = task.data(subset)
+    missing = [(int(s), int(a)) for s, a in np.argwhere(data.pair_index < 0)[:6]]
+    assert len(missing) == 6
+    guessed = [physics.guess(data, s, a).pair_index[s, a] for s, a in missing]
+    assert {GUESS_TUMBLES, GUESS_STANDS} <= set(guessed)  # both kinds among them
+    hints = []
+    simulate = physics.simulator.simulate
+    monkeypatch.setattr(physics.simulator, "simulate", lambda *a, expect_fall=None, **k: (
+        hints.append(expect_fall), simulate(*a, expect_fall=expect_fall, **k))[1])
+    physics.provide(data, *missing[0], ahead=missing[1:])
+    expected = {}  # the batch's steps: once each, not those from a stance that falls alone
+    for (s, a), g in zip(missing, guessed, strict=True):
+        before, after = data.states[s], data.states[data.next_state[a]]
+        if not physics.stances[transition_key(before)][1]:
+            expected.setdefault(transition_key(before, after), g == GUESS_TUMBLES)
+    assert list(hints[0]) == list(expected.values())
+    assert physics._guessed == {}
