@@ -23,6 +23,7 @@ written once:
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -219,14 +220,14 @@ class BatchRollout:
                 return max(k + chunk, 0 if first_check is None else int(first_check[i]))
 
         n = len(initial)
-        if order is None:
-            order = range(n)
-        elif sorted(order) != list(range(n)):
-            raise ValueError(f"order must be a permutation of range({n}), got {list(order)}")
+        order = list(range(n)) if order is None else [operator.index(i) for i in order]
+        if sorted(order) != list(range(n)):
+            raise ValueError(f"order must be a permutation of range({n}), got {order}")
         out: list[tuple[np.ndarray, np.ndarray]] = [None] * n  # type: ignore[list-item]
-        # each worker takes the next transition when it is free (``next`` of an iterator is
-        # atomic under the GIL): transitions differ in length tenfold (a fall at 20 rows, an
-        # arrival at 150), and a fixed share would leave one thread idle while the other runs
+        # each worker takes the next transition when it is free (``next`` of a list's
+        # iterator is atomic under the GIL, which this assumes): transitions differ in
+        # length tenfold (a fall at 20 rows, an arrival at 150), and a fixed share would
+        # leave one thread idle while the other runs
         queue = iter(order)
 
         def work(worker: int) -> None:

@@ -179,6 +179,11 @@ def test_the_threads_take_transitions_in_the_order_given_and_the_rows_do_not_cha
     for bad in ([0, 1, 2, 3], [0, 1, 2, 3, 3], [0, 1, 2, 3, 5]):
         with pytest.raises(ValueError, match="permutation"):
             one.staged(initial, control, **steps, order=bad)
+    with pytest.raises(TypeError):
+        one.staged(initial, control, **steps, order=[0.0, 1, 2, 3, 4])
+    started.clear()  # a one-shot iterable is read once
+    once = one.staged(initial, control, **steps, order=(i for i in [2, 1, 0, 4, 3]))
+    assert started == [2, 1, 0, 4, 3] and all(len(st) for st, _ in once)
 
 
 def test_both_robots_answer_a_physics_failure_as_diverged_and_count_it():

@@ -145,8 +145,8 @@ class LeggedPhysics:
         self.arrivals: dict[bytes, np.ndarray | None] = {}
         self._reference: dict[str, Any] | None = None
         self._screen: tuple | None = None  # guess's support screen: hips, feet, swing, com
-        # the steps ``guess`` said tumble or stand since the last simulated batch: the order
-        # in which the batch's threads take them (``TransitionSimulator.simulate``)
+        # the steps ``guess`` said tumble or stand since the last ``steps``: the order in
+        # which that batch's threads take them (``TransitionSimulator.simulate``)
         self._guessed: dict[bytes, bool] = {}
 
     def step_kernel(self) -> Any:
@@ -183,6 +183,8 @@ class LeggedPhysics:
     def steps(self, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list[int]:
         """Cache rows of the steps (before, after) in leg states 1-4, simulating new ones."""
         keys = [transition_key(b, a) for b, a in pairs]
+        # the guesses' hints are for this batch only (``_simulate``), even if it simulates none
+        guessed, self._guessed = self._guessed, {}
         todo = {}
         for key, (b, a) in zip(keys, pairs, strict=True):
             if key not in self.cache.index and key not in todo:
@@ -198,15 +200,15 @@ class LeggedPhysics:
                 else:
                     run[key] = (b, a)
             if run:
-                self._simulate(run)
+                self._simulate(run, guessed)
         return [self.cache.index[k] for k in keys]
 
-    def _simulate(self, run: dict[bytes, tuple[np.ndarray, np.ndarray]]) -> None:
+    def _simulate(self, run: dict[bytes, tuple[np.ndarray, np.ndarray]],
+                  guessed: dict[bytes, bool]) -> None:
         sim = self.simulator
         before = np.array([b for b, _ in run.values()])
         after = np.array([a for _, a in run.values()])
         initial = np.stack([self.stances[transition_key(b)][0] for b in before])
-        guessed, self._guessed = self._guessed, {}
         results = sim.simulate(initial, before, after,
                                expect_fall=np.array([guessed.get(k, False) for k in run]))
         worse = worse_from_arrivals(self, before, after, results) \

@@ -236,11 +236,13 @@ class TransitionSimulator:
                 plan: StepPlan | None = None, *, out: np.ndarray | None = None) -> np.ndarray:
         """``(n_steps, nu)`` setpoints of the step before -> after (``plan``, made here if
         not given): ``cosine_ramp`` of each working leg's swing and lift, bit for bit.
-        Written into ``out`` ``(n_steps, nu)`` if given (zeros where no working leg's
-        servo is)."""
+        Written into ``out`` ``(n_steps, nu)`` if given, which must hold zeros where no
+        working leg's servo is (a broken leg's)."""
         s0, l0 = self.targets(before)
         s1, l1 = self.targets(after)
         plan = self.plan(before, after) if plan is None else plan
+        if out is not None and out.shape != (n_steps, self.model.nu):
+            raise ValueError(f"out must be ({n_steps}, {self.model.nu}), got {out.shape}")
         ctrl = np.zeros((n_steps, self.model.nu)) if out is None else out
         swing = self._ramp_columns(plan.swing_start, self._swing_time, n_steps)
         lift = self._ramp_columns(plan.lift_start, plan.lift_time, n_steps)
@@ -349,10 +351,13 @@ class TransitionSimulator:
         holds stay bounded (a step's result does not depend on its batch, tested).
 
         ``expect_fall`` ``(n,)`` (optional): which steps are expected to tumble early (a
-        guess; ``LeggedPhysics.guess``). The threads take the others first, the longest
-        ramps first, so that a short step, not a long one, runs alone at a batch's end; the
-        results are the same in any order.
+        guess; ``LeggedPhysics.guess``; a step not guessed counts as one that stands, the
+        longer kind). The threads take the others first, the longest ramps first, so that a
+        short step, not a long one, runs alone at a batch's end; the results are the same in
+        any order.
         """
+        if expect_fall is not None and np.shape(expect_fall) != (len(initial),):
+            raise ValueError(f"expect_fall must be ({len(initial)},), got {np.shape(expect_fall)}")
         cfg = self.config
         n = len(initial)
         if n > cfg.batch_limit:

@@ -516,7 +516,11 @@ def test_steps_expected_to_stand_go_first_longest_ramps_first_and_change_nothing
     assert orders[0] != orders[1]
     for x, y in zip(plain, hinted, strict=True):
         np.testing.assert_array_equal(x.end_state, y.end_state)
-        assert (x.reason, x.tumbled, x.duration) == (y.reason, y.tumbled, y.duration)
+        assert (x.reason, x.tumbled, x.duration, x.fall_kind) == \
+            (y.reason, y.tumbled, y.duration, y.fall_kind)
+        np.testing.assert_array_equal(x.fall_time, y.fall_time)  # nan where it stood
+    with pytest.raises(ValueError, match="expect_fall must be"):
+        sim.simulate(init, before, after, expect_fall=hint[:5])
 
 
 def test_batches_cut_at_the_limit_give_the_same_steps_and_stances(intact: LeggedPhysics
@@ -1070,6 +1074,10 @@ def test_setpoints_from_kept_ramps_are_the_cosine_ramps_bit_for_bit(order, broke
                                               sim.config.swing_time_s)
         want[:, sim.ctrl_lift] = cosine_ramp(l0, l1, t, plan.lift_start, plan.lift_time[None, :])
         assert np.array_equal(sim.control(b, a, n), want)
+        out = np.zeros((n, sim.model.nu))  # in place, as a batch's steps are written
+        assert sim.control(b, a, n, plan, out=out) is out and np.array_equal(out, want)
+    with pytest.raises(ValueError, match="out must be"):
+        sim.control(b, a, n, out=np.zeros((n + 1, sim.model.nu)))
     assert sim._ramp_matrix.shape[0] < 600  # grown to the longest step asked, not per ramp
 
 
