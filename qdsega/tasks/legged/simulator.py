@@ -32,12 +32,12 @@ from typing import Literal, NamedTuple
 
 import mujoco
 import numpy as np
-from numba import njit
 
 from qdsega.layered import LowerAgentReason
 from qdsega.sim.models import load_mjcf
 from qdsega.sim.rollout import BatchRollout, Progress, healthy_rows, saturated
 from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
+from qdsega.tasks.legged.ramps import KeptRamps, fill_setpoints
 from qdsega.tasks.legged.support import support_scan
 
 BROKEN_RGBA = (0.85, 0.15, 0.15, 1.0)
@@ -68,27 +68,6 @@ def swing_angle(model: mujoco.MjModel, config: LeggedConfig) -> float:
     if config.swing >= thigh:
         raise ValueError(f"swing {config.swing} m does not fit a {thigh} m thigh")
     return math.asin(config.swing / thigh)
-
-
-def cosine_ramp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray, start: np.ndarray,
-                duration: float | np.ndarray) -> np.ndarray:
-    """Setpoints ``(len(t), n)`` moving from q0 to q1 over [start, start + duration]."""
-    tau = np.clip((np.asarray(t)[:, None] - start[None, :]) / duration, 0.0, 1.0)
-    return q0 + (q1 - q0) * 0.5 * (1.0 - np.cos(np.pi * tau))
-
-
-@njit(cache=True)
-def _setpoints(ramps, swing_cols, lift_cols, s0, s1, l0, l1, ctrl_swing, ctrl_lift, out):
-    """``out[k, ctrl_swing[j]] = s0 + (s1 - s0) * 0.5 * ramps[k, swing_cols[j]]`` for every
-    row ``k`` of ``out`` and working leg ``j``, and likewise the lift: ``cosine_ramp``'s
-    arithmetic in its order, so the setpoints are numpy's bit for bit (tested), without
-    numpy's temporaries (a step's setpoints cost 55-90 us in numpy, most of the Python
-    around a step's simulation; issue 15)."""
-    for k in range(out.shape[0]):
-        row = ramps[k]
-        for j in range(s0.shape[0]):
-            out[k, ctrl_swing[j]] = s0[j] + (s1[j] - s0[j]) * 0.5 * row[swing_cols[j]]
-            out[k, ctrl_lift[j]] = l0[j] + (l1[j] - l0[j]) * 0.5 * row[lift_cols[j]]
 
 
 def torso_pose(state: np.ndarray, qpos_adr: int) -> tuple[float, float, float]:
@@ -178,9 +157,7 @@ class TransitionSimulator:
         self.touch_z = radius + config.touch_clearance_m
         cached = config.cached_touch_clearance_m
         self.cached_touch_z = self.touch_z if cached is None else radius + cached
-        # ``_ramp_columns``: the column of each (start, duration) kept so far
-        self._ramp_index: dict[tuple[float, float], int] = {}
-        self._ramp_matrix = np.zeros((0, 0))
+        self._ramps = KeptRamps(self.dt)
         self._swing_time = np.full(len(self.working), config.swing_time_s)
         self.torque_limit = np.array([model.actuator_forcerange[model.actuator(
             f"{kind}{leg}").id, 1] for leg in legs for kind in ("swing", "lift")])
@@ -244,30 +221,11 @@ class TransitionSimulator:
         if out is not None and out.shape != (n_steps, self.model.nu):
             raise ValueError(f"out must be ({n_steps}, {self.model.nu}), got {out.shape}")
         ctrl = np.zeros((n_steps, self.model.nu)) if out is None else out
-        swing = self._ramp_columns(plan.swing_start, self._swing_time, n_steps)
-        lift = self._ramp_columns(plan.lift_start, plan.lift_time, n_steps)
-        _setpoints(self._ramp_matrix, swing, lift, s0, s1, l0, l1, self.ctrl_swing,
-                   self.ctrl_lift, ctrl)
+        swing = self._ramps.columns(plan.swing_start, self._swing_time, n_steps)
+        lift = self._ramps.columns(plan.lift_start, plan.lift_time, n_steps)
+        fill_setpoints(self._ramps.matrix, swing, lift, s0, s1, l0, l1, self.ctrl_swing,
+                       self.ctrl_lift, ctrl)
         return ctrl
-
-    def _ramp_columns(self, start: np.ndarray, duration: np.ndarray, n_steps: int
-                      ) -> np.ndarray:
-        """The columns of ``_ramp_matrix`` ``(rows >= n_steps, n_kept)`` that hold
-        ``1 - cos(pi tau)`` of ``cosine_ramp`` for each (start, duration), adding the missing
-        ones: a run asks for a handful of distinct ramps thousands of times, and computing
-        them was a fifth of a step's time (issue 15)."""
-        index = self._ramp_index
-        keys = list(zip(start.tolist(), duration.tolist(), strict=True))
-        if any(k not in index for k in keys) or n_steps > self._ramp_matrix.shape[0]:
-            for k in keys:
-                index.setdefault(k, len(index))
-            kept = self._ramp_matrix.shape[0]
-            rows = kept if n_steps <= kept else max(n_steps, 2 * kept)  # doubles if too short
-            times = np.arange(rows) * self.dt
-            starts, durations = (np.array(v) for v in zip(*index, strict=True))
-            self._ramp_matrix = cosine_ramp(np.zeros(len(index)), np.full(len(index), 2.0),
-                                            times, starts, durations[None, :])
-        return np.array([index[k] for k in keys], dtype=np.int64)
 
     # -- physics ------------------------------------------------------------------------
     def held_up(self, control: np.ndarray) -> np.ndarray:

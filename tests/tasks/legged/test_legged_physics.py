@@ -20,12 +20,12 @@ from qdsega.sim.rollout import STATE_SPEC
 from qdsega.tasks.legged.config import N_LEGS, LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.physics import GUESS_STANDS, GUESS_TUMBLES, LeggedPhysics
 from qdsega.tasks.legged.presets import PRESETS
+from qdsega.tasks.legged.ramps import cosine_ramp
 from qdsega.tasks.legged.reference import continuous_run, initial_stance, reached
 from qdsega.tasks.legged.simulator import (
     BROKEN_RGBA,
     TransitionSimulator,
     body_delta,
-    cosine_ramp,
     torso_pose,
 )
 from qdsega.tasks.legged.support import (
@@ -1078,7 +1078,7 @@ def test_setpoints_from_kept_ramps_are_the_cosine_ramps_bit_for_bit(order, broke
         assert sim.control(b, a, n, plan, out=out) is out and np.array_equal(out, want)
     with pytest.raises(ValueError, match="out must be"):
         sim.control(b, a, n, out=np.zeros((n + 1, sim.model.nu)))
-    assert sim._ramp_matrix.shape[0] < 600  # grown to the longest step asked, not per ramp
+    assert sim._ramps.matrix.shape[0] < 600  # grown to the longest step asked, not per ramp
 
 
 def test_an_override_of_the_physics_section_reaches_the_backend(tmp_path, monkeypatch,
