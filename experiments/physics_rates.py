@@ -50,6 +50,31 @@ def rollout_rate(model, datas, work: list) -> float:
     return steps / (time.perf_counter() - start)
 
 
+#: rounds of (ours, plain rollout) timed one after the other: this machine's speed drifts by
+#: up to x2 within minutes, so a ratio is only fair between neighbours in time
+ROUNDS = 3
+
+
+def interleaved_rates(ours, work: list, model, datas, *, batch: int,
+                      rounds: int = ROUNDS) -> dict:
+    """The transition evaluation's mj_step rate against plain ``mujoco.rollout``'s, timed
+    in ``rounds`` alternating pairs. ``ours()`` evaluates every transition once and returns
+    the physics steps it took; ``work`` is ``rollout_rate``'s. The ratio is the median of
+    the rounds' ratios (each from one neighbouring pair), its range beside it."""
+    pairs = []
+    for _ in range(rounds):
+        start = time.perf_counter()
+        steps = ours()
+        rate = steps / (time.perf_counter() - start)
+        pairs.append((rate, rollout_rate(model, datas, work)))
+    ratios = sorted(a / b for a, b in pairs)
+    mid = min(pairs, key=lambda p: abs(p[0] / p[1] - ratios[len(ratios) // 2]))
+    return {f"batch{batch}_mj_steps_per_s": round(mid[0]),
+            f"batch{batch}_rollout_mj_steps_per_s": round(mid[1]),
+            f"batch{batch}_ratio": round(ratios[len(ratios) // 2], 3),
+            f"batch{batch}_ratio_range": [round(ratios[0], 3), round(ratios[-1], 3)]}
+
+
 def bench_arm_physics_rates(n_moves: int = 256, frames: int = 120) -> dict:
     """mj_step rate of the transition evaluation against plain mujoco.rollout; render FPS."""
     import mujoco
@@ -70,11 +95,13 @@ def bench_arm_physics_rates(n_moves: int = 256, frames: int = 120) -> dict:
            "nthread": sim.config.nthread, "moves": n_moves}
     for batch in (1, 64):
         sim.simulate(q0[:batch], q1[:batch])  # warm the thread pool
-        sim.batch.mj_steps = 0
-        start = time.perf_counter()
-        for i in range(0, n_moves, batch):
-            sim.simulate(q0[i:i + batch], q1[i:i + batch])
-        ours = sim.batch.mj_steps / (time.perf_counter() - start)
+
+        def ours(batch: int = batch) -> int:
+            sim.batch.mj_steps = 0
+            for i in range(0, n_moves, batch):
+                sim.simulate(q0[i:i + batch], q1[i:i + batch])
+            return sim.batch.mj_steps
+
         # plain rollout: the same initial states, controls and step counts, made before the
         # clock starts: what is timed is MuJoCo alone
         omega = arm.joint_speed
@@ -86,10 +113,7 @@ def bench_arm_physics_rates(n_moves: int = 256, frames: int = 120) -> dict:
             t = np.arange(n) * sim.batch.dt
             work.append((np.stack([sim.initial_state(x) for x in a]),
                          np.stack([ramp(x, y, omega, t) for x, y in zip(a, b, strict=True)])))
-        raw = rollout_rate(sim.model, sim.batch.datas, work)
-        out[f"batch{batch}_mj_steps_per_s"] = round(ours)
-        out[f"batch{batch}_rollout_mj_steps_per_s"] = round(raw)
-        out[f"batch{batch}_ratio"] = round(ours / raw, 3)
+        out.update(interleaved_rates(ours, work, sim.model, sim.batch.datas, batch=batch))
     t = np.arange(400) * sim.batch.dt
     out["mujoco_timers"] = mujoco_timers(
         sim.model, np.stack([sim.initial_state(x) for x in q0[:16]]),
@@ -132,11 +156,13 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
            "nthread": sim.config.nthread, "steps": n_steps, "timestep_s": sim.dt}
     for batch in (1, 64):
         sim.simulate(initial[:batch], before[:batch], after[:batch])  # warm the pool
-        sim.batch.mj_steps = 0
-        start = time.perf_counter()
-        for i in range(0, n_steps, batch):
-            sim.simulate(initial[i:i + batch], before[i:i + batch], after[i:i + batch])
-        ours = sim.batch.mj_steps / (time.perf_counter() - start)
+
+        def ours(batch: int = batch) -> int:
+            sim.batch.mj_steps = 0
+            for i in range(0, n_steps, batch):
+                sim.simulate(initial[i:i + batch], before[i:i + batch], after[i:i + batch])
+            return sim.batch.mj_steps
+
         # plain rollout of the same steps to the end of their first stage, its setpoints
         # made before the clock starts: what is timed is MuJoCo alone
         work = []
@@ -146,10 +172,7 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
             n = int(np.ceil((ramp_end + sim.config.first_settle_s) / sim.dt)) + 1
             work.append((initial[i:i + batch],
                          np.stack([sim.control(x, y, n) for x, y in zip(b, a, strict=True)])))
-        raw = rollout_rate(sim.model, sim.batch.datas, work)
-        out[f"batch{batch}_mj_steps_per_s"] = round(ours)
-        out[f"batch{batch}_rollout_mj_steps_per_s"] = round(raw)
-        out[f"batch{batch}_ratio"] = round(ours / raw, 3)
+        out.update(interleaved_rates(ours, work, sim.model, sim.batch.datas, batch=batch))
     # the support check alone, on the robot standing on all 12 feet (every row is read,
     # and the hull has the most points)
     stand = sim.control(before[0], before[0], 500)[None]
@@ -168,5 +191,6 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
         sim.control(b, a, 120) for b, a in zip(before[:32], after[:32], strict=True)]))
     out["support_check_rows"] = rows
     out["support_check_us_per_physics_step"] = round(per_step * 1e6, 3)
+    raw = out["batch64_rollout_mj_steps_per_s"]  # the last batch size: both threads busy
     out["mj_step_us_per_physics_step"] = round(1e6 * sim.config.nthread / raw, 2)
     return out

@@ -124,3 +124,17 @@ def test_a_physics_run_is_kept_where_asked(tmp_path):
     with pytest.raises(SystemExit) as err:
         benchmark.main(["--which", "legged-physics", "--keep-runs", "--out", str(tmp_path)])
     assert err.value.code == 2
+
+
+def test_rate_ratio_is_the_median_of_neighbouring_pairs(monkeypatch):
+    # a fake clock (1 s a reading) and a plain rollout that always runs 100 steps a second:
+    # our rates of 100, 300 and 200 steps a second give ratios 1, 3 and 2
+    from experiments import physics_rates
+
+    clock = iter(range(100))
+    monkeypatch.setattr(physics_rates.time, "perf_counter", lambda: float(next(clock)))
+    monkeypatch.setattr(physics_rates, "rollout_rate", lambda model, datas, work: 100.0)
+    steps = iter([100, 300, 200])
+    out = physics_rates.interleaved_rates(lambda: next(steps), [], None, None, batch=64)
+    assert out == {"batch64_mj_steps_per_s": 200, "batch64_rollout_mj_steps_per_s": 100,
+                   "batch64_ratio": 2.0, "batch64_ratio_range": [1.0, 3.0]}
