@@ -50,7 +50,7 @@ def rollout_rate(model, datas, work: list) -> float:
     return steps / (time.perf_counter() - start)
 
 
-#: rounds of (ours, plain rollout) timed one after the other: this machine's speed drifts by
+#: rounds of ours and plain rollout timed next to each other: this machine's speed drifts by
 #: up to x2 within minutes, so a ratio is only fair between neighbours in time
 ROUNDS = 3
 
@@ -58,21 +58,31 @@ ROUNDS = 3
 def interleaved_rates(ours, work: list, model, datas, *, batch: int,
                       rounds: int = ROUNDS) -> dict:
     """The transition evaluation's mj_step rate against plain ``mujoco.rollout``'s, timed
-    in ``rounds`` alternating pairs. ``ours()`` evaluates every transition once and returns
-    the physics steps it took; ``work`` is ``rollout_rate``'s. The ratio is the median of
-    the rounds' ratios (each from one neighbouring pair), its range beside it."""
-    pairs = []
-    for _ in range(rounds):
+    in ``rounds`` (odd) neighbouring pairs, in the order ours, plain, plain, ours, ours, ...
+    so that a steady drift favours neither. ``ours()`` evaluates every transition once and
+    returns the physics steps it took; ``work`` is ``rollout_rate``'s. The ratio is the
+    median of the rounds' ratios, with their range and the median round's two rates."""
+    if rounds < 1 or rounds % 2 == 0:
+        raise ValueError(f"rounds must be odd and >= 1 (a median round), got {rounds}")
+
+    def our_rate() -> float:
         start = time.perf_counter()
         steps = ours()
-        rate = steps / (time.perf_counter() - start)
-        pairs.append((rate, rollout_rate(model, datas, work)))
-    ratios = sorted(a / b for a, b in pairs)
-    mid = min(pairs, key=lambda p: abs(p[0] / p[1] - ratios[len(ratios) // 2]))
+        return steps / (time.perf_counter() - start)
+
+    pairs = []
+    for k in range(rounds):
+        if k % 2 == 0:
+            pairs.append((our_rate(), rollout_rate(model, datas, work)))
+        else:
+            raw = rollout_rate(model, datas, work)
+            pairs.append((our_rate(), raw))
+    mid = sorted(pairs, key=lambda pair: pair[0] / pair[1])[rounds // 2]
+    ratios = [a / b for a, b in pairs]
     return {f"batch{batch}_mj_steps_per_s": round(mid[0]),
             f"batch{batch}_rollout_mj_steps_per_s": round(mid[1]),
-            f"batch{batch}_ratio": round(ratios[len(ratios) // 2], 3),
-            f"batch{batch}_ratio_range": [round(ratios[0], 3), round(ratios[-1], 3)]}
+            f"batch{batch}_ratio": round(mid[0] / mid[1], 3),
+            f"batch{batch}_ratio_range": [round(min(ratios), 3), round(max(ratios), 3)]}
 
 
 def bench_arm_physics_rates(n_moves: int = 256, frames: int = 120) -> dict:

@@ -1,8 +1,12 @@
 """The benchmark's own pieces (never timed here): the before/now table and MuJoCo's timers."""
 
+import types
+
 import mujoco
 import numpy as np
+import pytest
 
+from experiments import physics_rates
 from experiments.benchmark import BEFORE, before_and_now
 from experiments.physics_rates import mujoco_timers
 from qdsega.io import read_json
@@ -127,14 +131,22 @@ def test_a_physics_run_is_kept_where_asked(tmp_path):
 
 
 def test_rate_ratio_is_the_median_of_neighbouring_pairs(monkeypatch):
-    # a fake clock (1 s a reading) and a plain rollout that always runs 100 steps a second:
-    # our rates of 100, 300 and 200 steps a second give ratios 1, 3 and 2
-    from experiments import physics_rates
-
+    # a fake clock (1 s a reading): our rates 100, 150, 600 steps a second against plain
+    # rollout's 100, 100, 200 give ratios 1, 1.5 and 3: the median (1.5) is neither the
+    # first, the last, the largest nor the mean (1.83)
     clock = iter(range(100))
-    monkeypatch.setattr(physics_rates.time, "perf_counter", lambda: float(next(clock)))
-    monkeypatch.setattr(physics_rates, "rollout_rate", lambda model, datas, work: 100.0)
-    steps = iter([100, 300, 200])
-    out = physics_rates.interleaved_rates(lambda: next(steps), [], None, None, batch=64)
-    assert out == {"batch64_mj_steps_per_s": 200, "batch64_rollout_mj_steps_per_s": 100,
-                   "batch64_ratio": 2.0, "batch64_ratio_range": [1.0, 3.0]}
+    calls = []
+    monkeypatch.setattr(physics_rates, "time",
+                        types.SimpleNamespace(perf_counter=lambda: float(next(clock))))
+    plain = iter([100.0, 100.0, 200.0])
+    monkeypatch.setattr(physics_rates, "rollout_rate",
+                        lambda model, datas, work: calls.append("plain") or next(plain))
+    steps = iter([100, 150, 600])
+    out = physics_rates.interleaved_rates(lambda: calls.append("ours") or next(steps), [],
+                                          None, None, batch=64)
+    assert out == {"batch64_mj_steps_per_s": 150, "batch64_rollout_mj_steps_per_s": 100,
+                   "batch64_ratio": 1.5, "batch64_ratio_range": [1.0, 3.0]}
+    # neighbours in time, and a steady drift favours neither
+    assert calls == ["ours", "plain", "plain", "ours", "ours", "plain"]
+    with pytest.raises(ValueError, match="odd"):
+        physics_rates.interleaved_rates(lambda: 1, [], None, None, batch=1, rounds=2)
