@@ -7,6 +7,8 @@ check's cost. Never timed in unit tests.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from typing import Any
 
 
 def mujoco_timers(model, initial, control) -> dict:
@@ -55,8 +57,8 @@ def rollout_rate(model, datas, work: list) -> float:
 ROUNDS = 3
 
 
-def interleaved_rates(ours, work: list, model, datas, *, batch: int,
-                      rounds: int = ROUNDS) -> dict:
+def interleaved_rates(ours: Callable[[], int], work: list, model: Any, datas: list, *,
+                      batch: int, rounds: int = ROUNDS) -> dict:
     """The transition evaluation's mj_step rate against plain ``mujoco.rollout``'s, timed
     in ``rounds`` (odd) neighbouring pairs, in the order ours, plain, plain, ours, ours, ...
     so that a steady drift favours neither. ``ours()`` evaluates every transition once and
