@@ -57,6 +57,21 @@ def rollout_rate(model, datas, work: list) -> float:
 ROUNDS = 3
 
 
+def evaluate_all(sim: Any, arrays: tuple, batch: int) -> Callable[[], int]:
+    """``ours`` of ``interleaved_rates`` for either robot's simulator: ``sim.simulate`` over
+    the transitions ``arrays`` (its positional arguments, one row a transition) in batches
+    of ``batch``, returning the physics steps it took."""
+    n = len(arrays[0])
+
+    def ours() -> int:
+        sim.batch.mj_steps = 0
+        for i in range(0, n, batch):
+            sim.simulate(*(x[i:i + batch] for x in arrays))
+        return sim.batch.mj_steps
+
+    return ours
+
+
 def interleaved_rates(ours: Callable[[], int], work: list, model: Any, datas: list, *,
                       batch: int, rounds: int = ROUNDS) -> dict:
     """The transition evaluation's mj_step rate against plain ``mujoco.rollout``'s, timed
@@ -79,11 +94,11 @@ def interleaved_rates(ours: Callable[[], int], work: list, model: Any, datas: li
         else:
             raw = rollout_rate(model, datas, work)
             pairs.append((our_rate(), raw))
-    mid = sorted(pairs, key=lambda pair: pair[0] / pair[1])[rounds // 2]
     ratios = [a / b for a, b in pairs]
-    return {f"batch{batch}_mj_steps_per_s": round(mid[0]),
-            f"batch{batch}_rollout_mj_steps_per_s": round(mid[1]),
-            f"batch{batch}_ratio": round(mid[0] / mid[1], 3),
+    mid = sorted(range(rounds), key=ratios.__getitem__)[rounds // 2]
+    return {f"batch{batch}_mj_steps_per_s": round(pairs[mid][0]),
+            f"batch{batch}_rollout_mj_steps_per_s": round(pairs[mid][1]),
+            f"batch{batch}_ratio": round(ratios[mid], 3),
             f"batch{batch}_ratio_range": [round(min(ratios), 3), round(max(ratios), 3)]}
 
 
@@ -107,13 +122,6 @@ def bench_arm_physics_rates(n_moves: int = 256, frames: int = 120) -> dict:
            "nthread": sim.config.nthread, "moves": n_moves}
     for batch in (1, 64):
         sim.simulate(q0[:batch], q1[:batch])  # warm the thread pool
-
-        def ours(batch: int = batch) -> int:
-            sim.batch.mj_steps = 0
-            for i in range(0, n_moves, batch):
-                sim.simulate(q0[i:i + batch], q1[i:i + batch])
-            return sim.batch.mj_steps
-
         # plain rollout: the same initial states, controls and step counts, made before the
         # clock starts: what is timed is MuJoCo alone
         omega = arm.joint_speed
@@ -125,7 +133,8 @@ def bench_arm_physics_rates(n_moves: int = 256, frames: int = 120) -> dict:
             t = np.arange(n) * sim.batch.dt
             work.append((np.stack([sim.initial_state(x) for x in a]),
                          np.stack([ramp(x, y, omega, t) for x, y in zip(a, b, strict=True)])))
-        out.update(interleaved_rates(ours, work, sim.model, sim.batch.datas, batch=batch))
+        out.update(interleaved_rates(evaluate_all(sim, (q0, q1), batch), work, sim.model,
+                                     sim.batch.datas, batch=batch))
     t = np.arange(400) * sim.batch.dt
     out["mujoco_timers"] = mujoco_timers(
         sim.model, np.stack([sim.initial_state(x) for x in q0[:16]]),
@@ -168,13 +177,6 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
            "nthread": sim.config.nthread, "steps": n_steps, "timestep_s": sim.dt}
     for batch in (1, 64):
         sim.simulate(initial[:batch], before[:batch], after[:batch])  # warm the pool
-
-        def ours(batch: int = batch) -> int:
-            sim.batch.mj_steps = 0
-            for i in range(0, n_steps, batch):
-                sim.simulate(initial[i:i + batch], before[i:i + batch], after[i:i + batch])
-            return sim.batch.mj_steps
-
         # plain rollout of the same steps to the end of their first stage, its setpoints
         # made before the clock starts: what is timed is MuJoCo alone
         work = []
@@ -184,7 +186,8 @@ def bench_legged_physics_rates(n_steps: int = 256) -> dict:
             n = int(np.ceil((ramp_end + sim.config.first_settle_s) / sim.dt)) + 1
             work.append((initial[i:i + batch],
                          np.stack([sim.control(x, y, n) for x, y in zip(b, a, strict=True)])))
-        out.update(interleaved_rates(ours, work, sim.model, sim.batch.datas, batch=batch))
+        out.update(interleaved_rates(evaluate_all(sim, (initial, before, after), batch), work,
+                                     sim.model, sim.batch.datas, batch=batch))
     # the support check alone, on the robot standing on all 12 feet (every row is read,
     # and the hull has the most points)
     stand = sim.control(before[0], before[0], 500)[None]
