@@ -19,24 +19,95 @@ written once:
   are the only witness.
 * ``BatchRollout.verdict``: REACHED at the first arrived row; else DIVERGED if the physics
   failed; else SATURATED if a servo sits at its force limit at the timeout, else TIMEOUT.
+* ``BatchRollout.compiled`` and ``step_row``: the same transitions with the robot's verdict
+  checked after every physics step inside one compiled loop that holds no GIL (the robot
+  writes the loop around ``step_row``): ``mujoco.rollout``'s rows bit for bit, without a
+  rollout call and a Python check per chunk, and not one row past the verdict.
 """
 
 from __future__ import annotations
 
+import glob
 import operator
+import os
+import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Any, NamedTuple
 
+import llvmlite.binding
 import mujoco
 import numpy as np
 from mujoco import rollout
-from numba import njit
+from numba import njit, types
 
 from qdsega.layered import LowerAgentReason
 
 #: the state every rollout starts from and returns (time first, then qpos, qvel, ...)
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_STATE_SPEC_BITS = int(STATE_SPEC)
+
+
+def _mujoco_library() -> str | None:
+    """MuJoCo's own library, the one beside (and called by) the Python bindings."""
+    folder = os.path.dirname(mujoco.__file__)
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
+        found = sorted(glob.glob(os.path.join(folder, pattern)))
+        if found:
+            return found[0]
+    return None
+
+
+# made known to numba by symbol name (so that compiled loops that call it can be cached):
+# ``mjModel*`` and ``mjData*`` are passed as addresses (``MjModel._address``), which the
+# x86-64 and AArch64 calling conventions pass like any 64-bit integer
+_LIBRARY = _mujoco_library()
+if _LIBRARY is not None:
+    llvmlite.binding.load_library_permanently(_LIBRARY)
+#: whether compiled loops can step MuJoCo (``step_row``; else a robot checks in Python)
+CAN_STEP_COMPILED = _LIBRARY is not None
+_mj_step = types.ExternalFunction("mj_step", types.void(types.uintp, types.uintp))
+_mj_getState = types.ExternalFunction(
+    "mj_getState", types.void(types.uintp, types.uintp, types.uintp, types.intc))
+
+
+class RowStepper(NamedTuple):
+    """One worker's ``MjData`` as a compiled loop steps it (``step_row``): the model's and
+    the data's addresses and views of the data's arrays that the loop reads or writes."""
+
+    model: int  # mjModel*
+    data: int  # mjData*
+    ctrl: np.ndarray  # (nu,) data.ctrl
+    sensordata: np.ndarray  # (nsensordata,)
+    warmstart: np.ndarray  # (nv,) data.qacc_warmstart
+    warnings: np.ndarray  # (mjNWARNING,) data.warning.number
+
+
+@njit(nogil=True, cache=True)
+def step_row(stepper, control_row, state_row, sensor_row):
+    """One row of a transition as ``mujoco.rollout`` makes it: the setpoints
+    ``control_row`` ``(nu,)``, ``mj_step``, the new FULLPHYSICS state into ``state_row`` and
+    the sensors into ``sensor_row``. As in ``mujoco.rollout``, once MuJoCo has warned (a bad
+    acceleration resets the state) the row is the current state again, unstepped, which
+    ``arrival_scan`` sees as unhealthy (time does not go forward); returns False then."""
+    for w in stepper.warnings:
+        if w != 0:
+            _mj_getState(stepper.model, stepper.data, state_row.ctypes.data, _STATE_SPEC_BITS)
+            sensor_row[:] = stepper.sensordata
+            return False
+    stepper.ctrl[:] = control_row
+    _mj_step(stepper.model, stepper.data)
+    _mj_getState(stepper.model, stepper.data, state_row.ctypes.data, _STATE_SPEC_BITS)
+    sensor_row[:] = stepper.sensordata
+    return True
+
+
+@njit(nogil=True, cache=True)
+def restart_stage(stepper):
+    """The second stage of a transition (``BatchRollout.staged``): on from the last state
+    without the solver's warm start, the warnings cleared, as a new rollout call starts."""
+    stepper.warmstart[:] = 0.0
+    stepper.warnings[:] = 0
 
 
 def healthy_rows(states: np.ndarray, t_start: float | None = None) -> np.ndarray:
@@ -156,6 +227,7 @@ class BatchRollout:
         self.dt = float(model.opt.timestep)
         self.mj_steps = 0  # physics steps simulated, over this object's life
         self.failures = 0  # transitions whose physics failed (DIVERGED), likewise
+        self._lock = threading.Lock()
 
     def state(self, data: mujoco.MjData) -> np.ndarray:
         """``(nstate,)`` the full physics state of ``data``."""
@@ -219,7 +291,58 @@ class BatchRollout:
             def next_check(i: int, k: int) -> int:
                 return max(k + chunk, 0 if first_check is None else int(first_check[i]))
 
-        n = len(initial)
+        out = self._on_workers(len(initial), order, lambda worker, i: self._transition(
+            worker, initial[i], control[i], int(first_steps[i]), int(total_steps[i]),
+            lambda k: next_check(i, k), lambda st, sd: done(i, st, sd)))
+        self.mj_steps += sum(len(states) for states, _ in out)
+        return out
+
+    def compiled(self, initial: np.ndarray, *, run: Callable[[RowStepper, int], tuple[int, Any]],
+                 order: Sequence[int] | None = None) -> list[Any]:
+        """Each transition simulated by the robot's compiled loop, its result as ``run``
+        makes it.
+
+        ``staged``'s transitions, each alone on a worker's data, but the worker hands the
+        whole transition to ``run(stepper, i) -> (rows, result)``, which steps it row by row
+        with ``step_row`` (``restart_stage`` at its second stage), asks after every row
+        whether its verdict is known and makes its result from the rows. ``run`` is meant
+        to call a function compiled with ``nogil``: the threads then step in parallel, the
+        Python of one (its setpoints, its result) runs while the other steps, and no row
+        past a verdict is simulated. The data starts as ``mujoco.rollout`` starts it: the
+        state ``initial[i]`` ``(nstate,)``, no warm start, no warnings, no applied forces.
+
+        Args:
+            initial: ``(n, nstate)`` start states.
+            run: ``run(stepper, i) -> (rows, result)``, ``rows`` the physics steps taken.
+            order: as in ``staged``.
+        Returns:
+            Per transition, its ``result``.
+        """
+        if not CAN_STEP_COMPILED:
+            raise RuntimeError("MuJoCo's library was not found beside its Python bindings: "
+                               "compiled loops cannot step it")
+        model = self.model
+        steppers = [RowStepper(model._address, d._address, d.ctrl, d.sensordata,
+                               d.qacc_warmstart, d.warning.number) for d in self.datas]
+        rows = [0] * len(initial)
+
+        def transition(worker: int, i: int) -> Any:
+            data = self.datas[worker]
+            mujoco.mj_setState(model, data, np.asarray(initial[i], np.float64), STATE_SPEC)
+            data.qacc_warmstart[:] = 0.0
+            data.warning.number[:] = 0
+            data.qfrc_applied[:] = 0.0
+            data.xfrc_applied[:] = 0.0
+            rows[i], result = run(steppers[worker], i)
+            return result
+
+        out = self._on_workers(len(initial), order, transition)
+        self.mj_steps += sum(rows)
+        return out
+
+    def _on_workers(self, n: int, order: Sequence[int] | None,
+                    transition: Callable[[int, int], Any]) -> list[Any]:
+        """``transition(worker, i)`` of each ``i`` in ``order``, on the worker threads."""
         order = list(range(n)) if order is None else [operator.index(i) for i in order]
         if sorted(order) != list(range(n)):
             raise ValueError(f"order must be a permutation of range({n}), got {order}")
@@ -232,16 +355,13 @@ class BatchRollout:
 
         def work(worker: int) -> None:
             while (i := next(queue, None)) is not None:
-                out[i] = self._transition(
-                    worker, initial[i], control[i], int(first_steps[i]), int(total_steps[i]),
-                    lambda k, i=i: next_check(i, k), lambda st, sd, i=i: done(i, st, sd))
+                out[i] = transition(worker, i)
 
         workers = min(n, len(self.datas))
         if workers <= 1:
             work(0)
         else:
             list(self._pool.map(work, range(workers)))
-        self.mj_steps += sum(len(states) for states, _ in out)
         return out
 
     def _transition(self, worker: int, initial: np.ndarray, control: np.ndarray, first: int,
@@ -283,7 +403,8 @@ class BatchRollout:
         if arrived.any():
             return int(np.argmax(arrived)), LowerAgentReason.REACHED
         if not healthy.all():
-            self.failures += 1
+            with self._lock:  # ``compiled`` asks for verdicts on the worker threads
+                self.failures += 1
             return max(int(np.argmin(healthy)) - 1, 0), LowerAgentReason.DIVERGED
         end = arrived.shape[0] - 1
         reason = LowerAgentReason.SATURATED if is_saturated(end) else LowerAgentReason.TIMEOUT

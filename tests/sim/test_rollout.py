@@ -6,9 +6,11 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from mujoco import rollout
+from numba import njit
 
 from qdsega.layered import LowerAgentReason
-from qdsega.sim.rollout import BatchRollout, healthy_rows, saturated
+from qdsega.sim.rollout import BatchRollout, healthy_rows, restart_stage, saturated, step_row
 
 PENDULUM = """
 <mujoco>
@@ -187,8 +189,10 @@ def test_the_threads_take_transitions_in_the_order_given_and_the_rows_do_not_cha
 
 
 def test_both_robots_answer_a_physics_failure_as_diverged_and_count_it():
-    """An absurd time step makes MuJoCo warn and reset the state (time goes back); both
-    robots' lower agents answer DIVERGED and count it (the arm once took it for TIMEOUT)."""
+    """MuJoCo warns and resets the state (time goes back) on an absurd time step (the arm)
+    or a velocity past its limit (the legged robot, whose torso would touch the floor on
+    the absurd step before its physics fails: a tumble); both robots' lower agents answer
+    DIVERGED and count it (the arm once took it for TIMEOUT)."""
     from qdsega.tasks.arm.config import ArmConfig
     from qdsega.tasks.arm.physics import ArmPhysics
     from qdsega.tasks.legged.config import LeggedConfig
@@ -204,12 +208,73 @@ def test_both_robots_answer_a_physics_failure_as_diverged_and_count_it():
     assert arm.simulator.batch.failures == before + 1
     legged = LeggedPhysics(LeggedConfig(), evaluation_steps=30)
     sim = legged.simulator
-    sim.model.opt.timestep = 1.0
     start = np.ones(12, dtype=np.int64)
     lift2 = start.copy()
     lift2[1] = 3
-    step = sim.simulate(sim.stance(start)[None], start[None], lift2[None])[0]
+    state = sim.stance(start)
+    state[sim.root_col] = 1e11  # forward at 1e11 m/s: past mjMAXVAL, reset at the first step
+    step = sim.simulate(state[None], start[None], lift2[None])[0]
     assert step.reason == LowerAgentReason.DIVERGED and sim.batch.failures == 1
+
+
+@njit(nogil=True)
+def _rows_until(stepper, control, states, sensordata, first, stop_at):
+    """A robot's compiled loop in small: row by row, the second stage from ``first``, done
+    once the hinge passes ``stop_at`` (or its physics fails)."""
+    for k in range(states.shape[0]):
+        if k == first:
+            restart_stage(stepper)
+        if not step_row(stepper, control[k], states[k], sensordata[k]) or \
+                states[k, 1] > stop_at:
+            return k + 1
+    return states.shape[0]
+
+
+def test_compiled_rows_are_mujoco_rollouts_rows_bit_for_bit():
+    # a joint limit that the servo drives into: a constraint, so that the solver's warm
+    # start (dropped at the second stage) changes the rows
+    model = mujoco.MjModel.from_xml_string(PENDULUM.replace(
+        'damping="0.1"', 'damping="0.1" limited="true" range="-40 40"'))
+    batch = BatchRollout(model, nthread=2)
+    initial = np.stack([batch.state(mujoco.MjData(model))] * 4)
+    initial[:, 0] = [0.0, 0.3, 0.6, 0.9]  # start times
+    control = np.linspace(0.5, 2.0, 4)[:, None, None] * np.ones((4, 60, 1))
+    first = 25
+    # mujoco.rollout: the first stage from the start state, the second from its last row
+    # without the warm start (``staged``)
+    want_st = np.empty((4, 60, batch.nstate))
+    want_sd = np.empty((4, 60, model.nsensordata))
+    data = mujoco.MjData(model)
+    for i in range(4):
+        rollout.rollout(model, data, initial[i][None], control[i][None, :first],
+                        state=want_st[i][None, :first], sensordata=want_sd[i][None, :first])
+        rollout.rollout(model, data, want_st[i][None, first - 1], control[i][None, first:],
+                        state=want_st[i][None, first:], sensordata=want_sd[i][None, first:])
+    stop_at = [10.0, 10.0, 0.4, 0.6]  # the last two stop once the hinge passes this
+
+    def run(stepper, i):
+        states = np.empty((60, batch.nstate))
+        sensordata = np.empty((60, model.nsensordata))
+        k = _rows_until(stepper, control[i], states, sensordata, first, stop_at[i])
+        return k, (states[:k], sensordata[:k])
+
+    got = batch.compiled(initial, run=run, order=[3, 1, 2, 0])
+    for i, (st, sd) in enumerate(got):
+        np.testing.assert_array_equal(st, want_st[i, :len(st)])
+        np.testing.assert_array_equal(sd, want_sd[i, :len(st)])
+        passed = np.flatnonzero(want_st[i, :, 1] > stop_at[i])
+        assert len(st) == (passed[0] + 1 if len(passed) else 60)
+    assert len(got[0][0]) == 60 and len(got[2][0]) < 60
+    assert batch.mj_steps == sum(len(st) for st, _ in got)
+    # MuJoCo warns and resets (and steps on from the reset): the row after is the state
+    # again, unstepped, as in mujoco.rollout, and the time does not go forward there
+    fast = initial[:1].copy()
+    fast[0, 1 + model.nq] = 1e11  # the hinge's velocity past mjMAXVAL
+    (st, sd), = batch.compiled(fast, run=run)
+    want_st, want_sd = rollout.rollout(model, data, fast, control[:1, :2])
+    np.testing.assert_array_equal(st, want_st[0])
+    np.testing.assert_array_equal(sd, want_sd[0])
+    np.testing.assert_array_equal(healthy_rows(st, 0.0), [True, False])
 
 
 def test_nthread_and_chunk_are_checked():

@@ -214,9 +214,10 @@ class LeggedPhysicsConfig:
         "its batch ends, and the reference climb asks for thousands at once (the intact "
         "body's references peaked at 529 MB, 197 MB of it the process)")
     check_every_steps: int = choice(
-        25, "physics steps (100 ms) between checks of whether a step's verdict is known, "
-        "during the ramps: half the learning's new steps fall, most within 80 ms; a check "
-        "costs about 1.1-1.5 physics steps' time. Results depend on no check setting (tested)")
+        25, "with compiled_checks off: physics steps (100 ms) between checks of whether a "
+        "step's verdict is known, during the ramps: half the learning's new steps fall, most "
+        "within 80 ms; a check costs about 1.1-1.5 physics steps' time. Results depend on no "
+        "check setting (tested)")
     first_check_steps: int = choice(
         19, "... but the first check comes after 19: half the learned steps that tumble have "
         "by then (straight seed 0's first 3 generations: 2426 tumbles, rows 14-19-90 at the "
@@ -240,6 +241,11 @@ class LeggedPhysicsConfig:
         "and guesses, all simulated in one batch (qlearning.run_trials), each thread taking the "
         "next step when free: straight seed 0's first 6 generations alone took 50.7-51.7 s "
         "against 54.1 at 1 (2.5 % more steps simulated); 5: 50.7-51.0 s, 4.2 % more")
+    compiled_checks: bool = choice(
+        True, "each step is stepped and judged row by row in one compiled loop that holds no "
+        "GIL (TransitionSimulator.simulate): the same rows and verdicts as the checks in "
+        "Python every check_every_steps (tested), with no row simulated past the verdict and "
+        "no rollout call or Python check per chunk; False: those checks (the arm's way)")
     ahead_tumble_margin_m: float = choice(
         0.01, "the guess: a step whose support margin (search.support_margins) is below "
         "this tumbles, else it stands still: right for 95.6 % of the 3912 steps the first "
@@ -283,4 +289,4 @@ ADDED_LATER: Mapping[str, object] = MappingProxyType({
 #: tested: a step's batch and threads, the check interval, the steps simulated ahead)
 SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "first_check_steps",
                       "arrival_check_after_steps", "arrival_check_every_steps", "simulate_ahead",
-                      "look_ahead", "ahead_tumble_margin_m", "batch_limit")
+                      "look_ahead", "ahead_tumble_margin_m", "batch_limit", "compiled_checks")

@@ -27,15 +27,26 @@ carries load, as in the minimal model.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 import mujoco
 import numpy as np
+from numba import njit
 
 from qdsega.layered import LowerAgentReason
 from qdsega.sim.models import load_mjcf
-from qdsega.sim.rollout import BatchRollout, Progress, healthy_rows, saturated
+from qdsega.sim.rollout import (
+    CAN_STEP_COMPILED,
+    BatchRollout,
+    Progress,
+    arrival_scan,
+    healthy_rows,
+    restart_stage,
+    saturated,
+    step_row,
+)
 from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.ramps import KeptRamps, fill_setpoints
 from qdsega.tasks.legged.support import support_scan
@@ -158,6 +169,7 @@ class TransitionSimulator:
         cached = config.cached_touch_clearance_m
         self.cached_touch_z = self.touch_z if cached is None else radius + cached
         self._ramps = KeptRamps(self.dt)
+        self._ramps_lock = threading.Lock()
         self._swing_time = np.full(len(self.working), config.swing_time_s)
         self.torque_limit = np.array([model.actuator_forcerange[model.actuator(
             f"{kind}{leg}").id, 1] for leg in legs for kind in ("swing", "lift")])
@@ -221,10 +233,12 @@ class TransitionSimulator:
         if out is not None and out.shape != (n_steps, self.model.nu):
             raise ValueError(f"out must be ({n_steps}, {self.model.nu}), got {out.shape}")
         ctrl = np.zeros((n_steps, self.model.nu)) if out is None else out
-        swing = self._ramps.columns(plan.swing_start, self._swing_time, n_steps)
-        lift = self._ramps.columns(plan.lift_start, plan.lift_time, n_steps)
-        fill_setpoints(self._ramps.matrix, swing, lift, s0, s1, l0, l1, self.ctrl_swing,
-                       self.ctrl_lift, ctrl)
+        with self._ramps_lock:  # the kept ramps grow; steps are made on the worker threads
+            swing = self._ramps.columns(plan.swing_start, self._swing_time, n_steps)
+            lift = self._ramps.columns(plan.lift_start, plan.lift_time, n_steps)
+            ramps = self._ramps.matrix
+        fill_setpoints(ramps, swing, lift, s0, s1, l0, l1, self.ctrl_swing, self.ctrl_lift,
+                       ctrl)
         return ctrl
 
     # -- physics ------------------------------------------------------------------------
@@ -249,14 +263,20 @@ class TransitionSimulator:
         ``held_up`` as ``held_up`` gives it, a row for each row of ``sensordata``. ``rule``:
         the cached steps' (``cached_*`` of the config: stricter) or a continuous run's."""
         cfg = self.config
-        persist, tilt, touch_z = (
-            (cfg.cached_tumble_persist_s, cfg.cached_max_tilt_deg, self.cached_touch_z)
-            if rule == "cached" else (cfg.tumble_persist_s, cfg.max_tilt_deg, self.touch_z))
+        persist, cos_tilt, touch_z = self._rule(rule)
         row, kind, outside = support_scan(
             sensordata, held_up, start, outside, self.force_adr, self.pos_adr, self.com_adr,
             self.torso_adr, self.up_adr, cfg.load_threshold_n, touch_z,
-            cfg.support_margin, max(1, round(persist / self.dt)), math.cos(math.radians(tilt)))
+            cfg.support_margin, persist, cos_tilt)
         return int(row), int(kind), int(outside)
+
+    def _rule(self, rule: Rule) -> tuple[int, float, float]:
+        """``(persist [physics steps], cos of the tilt limit, touch_z [m])`` of ``rule``."""
+        cfg = self.config
+        persist, tilt, touch_z = (
+            (cfg.cached_tumble_persist_s, cfg.cached_max_tilt_deg, self.cached_touch_z)
+            if rule == "cached" else (cfg.tumble_persist_s, cfg.max_tilt_deg, self.touch_z))
+        return max(1, round(persist / self.dt)), math.cos(math.radians(tilt)), touch_z
 
     def stance(self, leg_states: np.ndarray) -> np.ndarray:
         """The robot standing in ``leg_states``, dropped from 1 mm, not yet settled."""
@@ -332,13 +352,40 @@ class TransitionSimulator:
         first = np.ceil((ramp_end + min(cfg.first_settle_s, cfg.settle_timeout_s)) / self.dt)
         first = first.astype(int) + 1
         total = np.ceil((ramp_end + cfg.settle_timeout_s) / self.dt).astype(int) + 1
+        t_start = [float(x[0]) for x in initial]
+        falls = np.zeros(n, bool) if expect_fall is None else np.asarray(expect_fall, bool)
+        # longest first: a step that stands runs to its ramps' end and settles (~140 rows),
+        # one that falls mostly stops within ~20 (a batch's makespan 0.96 of the order given,
+        # offline on recorded learning batches)
+        order = sorted(range(n), key=lambda i: (bool(falls[i]), -ramp_end[i], i))
+        tolerance = math.radians(cfg.tolerance_deg)
+        if cfg.compiled_checks and CAN_STEP_COMPILED:
+            persist, cos_tilt, touch_z = self._rule(rule)
+
+            def run(stepper, i: int) -> tuple[int, Transition]:
+                # on the worker thread: its Python runs while the other steps MuJoCo
+                control = self.control(before[i], after[i], int(total[i]), plans[i])
+                held_up = self.held_up(control)
+                states = np.empty((int(total[i]), self.batch.nstate))
+                sensordata = np.empty((int(total[i]), self.model.nsensordata))
+                k, arrived, unhealthy, fall, kind, _ = _run_step(
+                    stepper, control, states, sensordata, int(first[i]), t_start[i], self.dt,
+                    ramp_end[i] - 1e-9, self.qpos_col, self.joint_targets(after[i]),
+                    tolerance, self.qvel_col, cfg.velocity_tolerance, self.root_col,
+                    cfg.body_speed_tolerance, stop_at_tumble, held_up, self.force_adr,
+                    self.pos_adr, self.com_adr, self.torso_adr, self.up_adr,
+                    cfg.load_threshold_n, touch_z, cfg.support_margin, persist, cos_tilt)
+                return k, self._result(states[:k], sensordata[:k], arrived, unhealthy, fall,
+                                       kind, held_up, t_start[i], keep_states=keep_states,
+                                       stop_at_tumble=stop_at_tumble, rule=rule)
+
+            return self.batch.compiled(np.asarray(initial), run=run, order=order)
+
         control = np.zeros((n, int(total.max()), self.model.nu))
         for b, a, plan, out in zip(before, after, plans, control, strict=True):
             self.control(b, a, len(out), plan, out=out)
         goal = [self.joint_targets(a) for a in after]
         held_up = [self.held_up(c) for c in control]
-        t_start = [float(x[0]) for x in initial]
-        tolerance = math.radians(cfg.tolerance_deg)
         seen = Progress(n)  # rows checked, first arrived and first unhealthy row
         # and the support rule's fall, the rule that saw it and its leaky count
         fall, kind, outside = np.full(n, -1), np.zeros(n, np.int64), np.zeros(n, np.int64)
@@ -368,30 +415,68 @@ class TransitionSimulator:
                 return min(k + cfg.check_every_steps, int(fine[i]))
             return k + cfg.arrival_check_every_steps
 
-        falls = np.zeros(n, bool) if expect_fall is None else np.asarray(expect_fall, bool)
-        # longest first: a step that stands runs to its ramps' end and settles (~140 rows),
-        # one that falls mostly stops within ~20 (a batch's makespan 0.96 of the order given,
-        # offline on recorded learning batches)
-        order = sorted(range(n), key=lambda i: (bool(falls[i]), -ramp_end[i], i))
         runs = self.batch.staged(np.asarray(initial), control, first_steps=first,
                                  total_steps=total, done=done, next_check=next_check,
                                  order=order)
-        out = []
-        for i, (st, sd) in enumerate(runs):
-            reached, healthy = seen.rows(i, len(st))
-            end, reason = self.batch.verdict(
-                reached, healthy,
-                lambda row, sd=sd: saturated(sd[row], self.torque_adr, self.torque_limit,
-                                             cfg.saturation_fraction))
-            if not stop_at_tumble:
-                fall[i], kind[i] = self.tumble(sd[:int(healthy.sum())], held_up[i], rule)
-            tumbled = 0 <= fall[i] <= end or (fall[i] >= 0 and reason != LowerAgentReason.REACHED)
-            if tumbled and stop_at_tumble and reason != LowerAgentReason.DIVERGED:
-                end, reason = int(fall[i]), LowerAgentReason.REACHED
-            out.append(Transition(
-                reason=reason, tumbled=bool(tumbled), end_state=st[end].copy(),
-                duration=float(st[end, 0]) - t_start[i],
-                fall_time=float(st[fall[i], 0]) - t_start[i] if tumbled else math.nan,
-                fall_kind=int(kind[i]) if tumbled else 0,
-                states=st[:end + 1].copy() if keep_states else None))
-        return out
+        return [self._result(st, sd, int(seen.arrived[i]), int(seen.unhealthy[i]),
+                             int(fall[i]), int(kind[i]), held_up[i], t_start[i],
+                             keep_states=keep_states, stop_at_tumble=stop_at_tumble, rule=rule)
+                for i, (st, sd) in enumerate(runs)]
+
+    def _result(self, st: np.ndarray, sd: np.ndarray, arrived: int, unhealthy: int, fall: int,
+                kind: int, held_up: np.ndarray, t_start: float, *, keep_states: bool,
+                stop_at_tumble: bool, rule: Rule) -> Transition:
+        """The step's ``Transition`` from its rows ``st`` ``(k, nstate)``, ``sd`` and what
+        the checks found in them: the first arrived and unhealthy row, the support rule's
+        fall and the rule that saw it (-1: none), ``t_start`` the start state's time."""
+        cfg = self.config
+        reached, healthy = np.zeros(len(st), dtype=bool), np.ones(len(st), dtype=bool)
+        if arrived >= 0:
+            reached[arrived] = True
+        if unhealthy >= 0:
+            healthy[unhealthy:] = False
+        end, reason = self.batch.verdict(
+            reached, healthy, lambda row: saturated(sd[row], self.torque_adr, self.torque_limit,
+                                                    cfg.saturation_fraction))
+        if not stop_at_tumble:
+            fall, kind = self.tumble(sd[:int(healthy.sum())], held_up, rule)
+        tumbled = 0 <= fall <= end or (fall >= 0 and reason != LowerAgentReason.REACHED)
+        if tumbled and stop_at_tumble and reason != LowerAgentReason.DIVERGED:
+            end, reason = fall, LowerAgentReason.REACHED
+        return Transition(
+            reason=reason, tumbled=bool(tumbled), end_state=st[end].copy(),
+            duration=float(st[end, 0]) - t_start,
+            fall_time=float(st[fall, 0]) - t_start if tumbled else math.nan,
+            fall_kind=kind if tumbled else 0,
+            states=st[:end + 1].copy() if keep_states else None)
+
+@njit(nogil=True, cache=True)
+def _run_step(stepper, control, states, sensordata, first, t_start, dt, t_ready, qpos_col,
+              goal, tolerance, qvel_col, velocity_tolerance, body_col, body_speed_tolerance,
+              stop_at_tumble, held_up, force_adr, pos_adr, com_adr, torso_adr, up_adr, f_min,
+              touch_z, margin, persist, cos_tilt):
+    """One step, row by row, until its verdict is known (``BatchRollout.compiled``): after
+    each physics step the arrival rule (``arrival_scan``) and, with ``stop_at_tumble``, the
+    support rule (``support_scan``) judge the new row, as ``simulate``'s checks in Python
+    judge each chunk's rows; a step ends at the row that arrives, falls or fails, or at its
+    timeout (``states``' rows). Returns ``(rows, arrived, unhealthy, fall, kind, outside)``
+    (-1: none), what the checks in Python leave in ``Progress`` and ``simulate``'s arrays."""
+    arrived, unhealthy, fall, kind, outside = -1, -1, -1, 0, 0
+    t_origin = 0.0
+    for k in range(states.shape[0]):
+        if k == first:
+            restart_stage(stepper)
+        step_row(stepper, control[k], states[k], sensordata[k])
+        if k == 0:
+            t_origin = states[0, 0]
+        t_prev = t_start if k == 0 else states[k - 1, 0]
+        arrived, unhealthy = arrival_scan(states[:k + 1], k, t_prev, t_origin, dt, t_ready,
+                                          qpos_col, goal, tolerance, qvel_col,
+                                          velocity_tolerance, body_col, body_speed_tolerance)
+        if stop_at_tumble and unhealthy < 0:
+            fall, kind, outside = support_scan(sensordata[:k + 1], held_up, k, outside,
+                                               force_adr, pos_adr, com_adr, torso_adr, up_adr,
+                                               f_min, touch_z, margin, persist, cos_tilt)
+        if arrived >= 0 or unhealthy >= 0 or fall >= 0:
+            return k + 1, arrived, unhealthy, fall, kind, outside
+    return states.shape[0], arrived, unhealthy, fall, kind, outside

@@ -197,13 +197,23 @@ def test_physics_failure_is_a_penalty_not_a_crash(intact: LeggedPhysics) -> None
 
 def test_physics_warning_is_a_penalty_not_a_crash() -> None:
     task = LeggedPhysics(CONFIG, evaluation_steps=STEPS)
-    task.model.opt.timestep = 1.0  # unstable: MuJoCo warns and resets the state
-    before = task.simulator.batch.failures
+    sim = task.simulator
+    before = sim.batch.failures
     start = stance()
-    init = task.simulator.stance(start)
-    res = task.simulator.simulate(init[None], start[None], stance(2)[None])[0]
+    init = sim.stance(start)
+    init[sim.root_col + 2] = -1e11  # past mjMAXVAL: MuJoCo warns and resets at the first step
+    res = sim.simulate(init[None], start[None], stance(2)[None])[0]
     assert res.reason == LowerAgentReason.DIVERGED
-    assert task.simulator.batch.failures == before + 1
+    assert sim.batch.failures == before + 1
+    # on an absurd time step the torso touches the floor (at 2 s) before MuJoCo warns (at
+    # 5 s): a step ends at its first verdict, here a tumble
+    task.model.opt.timestep = 1.0
+    for compiled in (True, False):
+        sim.config = dataclasses.replace(sim.config, compiled_checks=compiled,
+                                         first_check_steps=1, check_every_steps=1)
+        res = sim.simulate(sim.stance(start)[None], start[None], stance(2)[None])[0]
+        assert res.tumbled and res.reason == LowerAgentReason.REACHED
+        assert res.fall_kind == TORSO_CONTACT and res.duration == 2.0
 
 
 # -- the support polygon ----------------------------------------------------------------
@@ -505,9 +515,9 @@ def test_steps_expected_to_stand_go_first_longest_ramps_first_and_change_nothing
     init = np.repeat(intact.rest_state(before[0])[None], 6, axis=0)
     hint = np.array([True, False, True, False, False, True])
     orders = []
-    staged = sim.batch.staged
-    monkeypatch.setattr(sim.batch, "staged", lambda *a, order, **k: (
-        orders.append(list(order)), staged(*a, order=order, **k))[1])
+    compiled = sim.batch.compiled
+    monkeypatch.setattr(sim.batch, "compiled", lambda *a, order, **k: (
+        orders.append(list(order)), compiled(*a, order=order, **k))[1])
     plain, hinted = sim.simulate(init, before, after), sim.simulate(init, before, after,
                                                                     expect_fall=hint)
     ramp_end = [sim.plan(b, a).end for b, a in zip(before, after, strict=True)]
@@ -548,11 +558,13 @@ def test_batches_cut_at_the_limit_give_the_same_steps_and_stances(intact: Legged
 
 
 def test_the_check_schedule_changes_no_step_and_saves_rows(intact: LeggedPhysics) -> None:
-    # the verdict asked for at 19 rows and often after the ramps (the default) against every
-    # 25 rows (before 2026-12-24): the same steps, tumbling and arriving, fewer rows simulated
-    every25 = LeggedPhysicsConfig(first_check_steps=25, arrival_check_after_steps=10 ** 6)
+    # checks in Python: the verdict asked for at 19 rows and often after the ramps (the
+    # default) against every 25 rows (before 2026-12-24): the same steps, tumbling and
+    # arriving, fewer rows simulated
+    every25 = LeggedPhysicsConfig(first_check_steps=25, arrival_check_after_steps=10 ** 6,
+                                  compiled_checks=False)
     sims = [TransitionSimulator(intact.model, CONFIG, config, np.zeros(N_LEGS, dtype=bool))
-            for config in (LeggedPhysicsConfig(), every25)]
+            for config in (LeggedPhysicsConfig(compiled_checks=False), every25)]
     rng = np.random.default_rng(12)
     before = rng.integers(1, 5, (16, N_LEGS))
     after = rng.integers(1, 5, (16, N_LEGS))
@@ -567,6 +579,32 @@ def test_the_check_schedule_changes_no_step_and_saves_rows(intact: LeggedPhysics
                 np.testing.assert_array_equal(x.states, y.states)
         assert 0 < sum(x.tumbled for x in a) < len(a)  # both kinds of verdict
     assert sims[0].batch.mj_steps - settling < 0.97 * sims[1].batch.mj_steps
+
+
+def test_steps_judged_row_by_row_in_the_compiled_loop_are_the_python_checks_steps(
+        intact: LeggedPhysics) -> None:
+    # compiled_checks (the default) judges every row in one loop without the GIL; the checks
+    # in Python judge chunks: the same rows and verdicts, and no row past the verdict
+    sims = [TransitionSimulator(intact.model, CONFIG, LeggedPhysicsConfig(compiled_checks=c),
+                                np.zeros(N_LEGS, dtype=bool)) for c in (True, False)]
+    rng = np.random.default_rng(13)
+    before = rng.integers(1, 5, (24, N_LEGS))
+    after = rng.integers(1, 5, (24, N_LEGS))
+    stances, _ = sims[1].rest_states(before)
+    rows = [sim.batch.mj_steps for sim in sims]
+    for options in ({}, {"rule": "continuous"},
+                    {"keep_states": True, "stop_at_tumble": False, "rule": "continuous"}):
+        a, b = (sim.simulate(stances, before, after, **options) for sim in sims)
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x.end_state, y.end_state)
+            assert (x.reason, x.tumbled, x.duration, x.fall_kind) == \
+                (y.reason, y.tumbled, y.duration, y.fall_kind)
+            np.testing.assert_array_equal(x.fall_time, y.fall_time)  # nan where it stood
+            if options.get("keep_states"):
+                np.testing.assert_array_equal(x.states, y.states)
+        assert 0 < sum(x.tumbled for x in a) < len(a)  # both kinds of verdict
+    compiled, python = (sim.batch.mj_steps - r for sim, r in zip(sims, rows, strict=True))
+    assert compiled < python
 
 
 def test_step_kernel_composes_body_frame_steps_and_pays_reward_17() -> None:
