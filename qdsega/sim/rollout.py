@@ -21,8 +21,9 @@ written once:
   failed; else SATURATED if a servo sits at its force limit at the timeout, else TIMEOUT.
 * ``BatchRollout.compiled`` and ``step_row``: the same transitions with the robot's verdict
   checked after every physics step inside one compiled loop that holds no GIL (the robot
-  writes the loop around ``step_row``): ``mujoco.rollout``'s rows bit for bit, without a
-  rollout call and a Python check per chunk, and not one row past the verdict.
+  writes the loop around ``step_row``): the rows of one uninterrupted ``mujoco.rollout``
+  bit for bit, without a rollout call and a Python check per chunk, and not one row past
+  the verdict.
 """
 
 from __future__ import annotations
@@ -45,27 +46,40 @@ from qdsega.layered import LowerAgentReason
 
 #: the state every rollout starts from and returns (time first, then qpos, qvel, ...)
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
-_STATE_SPEC_BITS = int(STATE_SPEC)
 
 
 def _mujoco_library() -> str | None:
-    """MuJoCo's own library, the one beside (and called by) the Python bindings."""
+    """MuJoCo's own library, the one beside (and called by) the Python bindings: the
+    bindings' version first, then any."""
     folder = os.path.dirname(mujoco.__file__)
-    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
+    version = mujoco.__version__
+    for pattern in (f"libmujoco.so.{version}", f"libmujoco.{version}.dylib", "libmujoco.so*",
+                    "libmujoco*.dylib", "mujoco.dll"):
         found = sorted(glob.glob(os.path.join(folder, pattern)))
         if found:
             return found[0]
     return None
 
 
-# made known to numba by symbol name (so that compiled loops that call it can be cached):
-# ``mjModel*`` and ``mjData*`` are passed as addresses (``MjModel._address``), which the
-# x86-64 and AArch64 calling conventions pass like any 64-bit integer
-_LIBRARY = _mujoco_library()
-if _LIBRARY is not None:
-    llvmlite.binding.load_library_permanently(_LIBRARY)
-#: whether compiled loops can step MuJoCo (``step_row``; else a robot checks in Python)
-CAN_STEP_COMPILED = _LIBRARY is not None
+def _load_mujoco_library() -> bool:
+    """Make MuJoCo's library known to numba by symbol name (so that compiled loops that call
+    it can be cached); False where it cannot be found or loaded."""
+    library = _mujoco_library()
+    if library is None:
+        return False
+    try:
+        llvmlite.binding.load_library_permanently(library)
+    except RuntimeError:
+        return False
+    return True
+
+
+#: whether compiled loops can step MuJoCo (``step_row``; else a robot checks in Python).
+#: ``mjModel*`` and ``mjData*`` are passed as addresses (``MjModel._address``), which the
+#: x86-64 and AArch64 calling conventions pass like any 64-bit integer. A MuJoCo error
+#: inside such a loop reaches MuJoCo's own handler (which ends the process), not
+#: ``mujoco.FatalError`` as in ``mujoco.rollout``
+CAN_STEP_COMPILED = _load_mujoco_library()
 _mj_step = types.ExternalFunction("mj_step", types.void(types.uintp, types.uintp))
 _mj_getState = types.ExternalFunction(
     "mj_getState", types.void(types.uintp, types.uintp, types.uintp, types.intc))
@@ -81,6 +95,7 @@ class RowStepper(NamedTuple):
     sensordata: np.ndarray  # (nsensordata,)
     warmstart: np.ndarray  # (nv,) data.qacc_warmstart
     warnings: np.ndarray  # (mjNWARNING,) data.warning.number
+    spec: int  # the bits of STATE_SPEC, read at run time (not frozen into numba's cache)
 
 
 @njit(nogil=True, cache=True)
@@ -89,15 +104,21 @@ def step_row(stepper, control_row, state_row, sensor_row):
     ``control_row`` ``(nu,)``, ``mj_step``, the new FULLPHYSICS state into ``state_row`` and
     the sensors into ``sensor_row``. As in ``mujoco.rollout``, once MuJoCo has warned (a bad
     acceleration resets the state) the row is the current state again, unstepped, which
-    ``arrival_scan`` sees as unhealthy (time does not go forward); returns False then."""
+    ``arrival_scan`` sees as unhealthy (time does not go forward); returns False then.
+    ``mujoco.rollout`` clears the warnings at each call, a loop of this at the start of a
+    transition and at its second stage (``restart_stage``) only: a warning that does not
+    reset the state (a full contact buffer) ends the transition here wherever it comes.
+
+    ``state_row`` must be a C-contiguous float64 row of ``mj_stateSize(model, STATE_SPEC)``
+    (MuJoCo writes it through its address), ``sensor_row`` ``(nsensordata,)``."""
     for w in stepper.warnings:
         if w != 0:
-            _mj_getState(stepper.model, stepper.data, state_row.ctypes.data, _STATE_SPEC_BITS)
+            _mj_getState(stepper.model, stepper.data, state_row.ctypes.data, stepper.spec)
             sensor_row[:] = stepper.sensordata
             return False
     stepper.ctrl[:] = control_row
     _mj_step(stepper.model, stepper.data)
-    _mj_getState(stepper.model, stepper.data, state_row.ctypes.data, _STATE_SPEC_BITS)
+    _mj_getState(stepper.model, stepper.data, state_row.ctypes.data, stepper.spec)
     sensor_row[:] = stepper.sensordata
     return True
 
@@ -323,16 +344,25 @@ class BatchRollout:
                                "compiled loops cannot step it")
         model = self.model
         steppers = [RowStepper(model._address, d._address, d.ctrl, d.sensordata,
-                               d.qacc_warmstart, d.warning.number) for d in self.datas]
+                               d.qacc_warmstart, d.warning.number, int(STATE_SPEC))
+                    for d in self.datas]
         rows = [0] * len(initial)
+        mocap_bodies = np.flatnonzero(model.body_mocapid >= 0)
+        mocap = model.body_mocapid[mocap_bodies]
 
         def transition(worker: int, i: int) -> Any:
+            # what mujoco.rollout sets before a rollout: no applied forces, the mocap bodies
+            # at the model's poses, the equality constraints as the model has them, the
+            # state, no warm start, no warnings
             data = self.datas[worker]
+            data.qfrc_applied[:] = 0.0
+            data.xfrc_applied[:] = 0.0
+            data.mocap_pos[mocap] = model.body_pos[mocap_bodies]
+            data.mocap_quat[mocap] = model.body_quat[mocap_bodies]
+            data.eq_active[:] = model.eq_active0
             mujoco.mj_setState(model, data, np.asarray(initial[i], np.float64), STATE_SPEC)
             data.qacc_warmstart[:] = 0.0
             data.warning.number[:] = 0
-            data.qfrc_applied[:] = 0.0
-            data.xfrc_applied[:] = 0.0
             rows[i], result = run(steppers[worker], i)
             return result
 
@@ -346,7 +376,7 @@ class BatchRollout:
         order = list(range(n)) if order is None else [operator.index(i) for i in order]
         if sorted(order) != list(range(n)):
             raise ValueError(f"order must be a permutation of range({n}), got {order}")
-        out: list[tuple[np.ndarray, np.ndarray]] = [None] * n  # type: ignore[list-item]
+        out: list[Any] = [None] * n
         # each worker takes the next transition when it is free (``next`` of a list's
         # iterator is atomic under the GIL, which this assumes): transitions differ in
         # length tenfold (a fall at 20 rows, an arrival at 150), and a fixed share would

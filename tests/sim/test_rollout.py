@@ -10,7 +10,14 @@ from mujoco import rollout
 from numba import njit
 
 from qdsega.layered import LowerAgentReason
-from qdsega.sim.rollout import BatchRollout, healthy_rows, restart_stage, saturated, step_row
+from qdsega.sim.rollout import (
+    CAN_STEP_COMPILED,
+    BatchRollout,
+    healthy_rows,
+    restart_stage,
+    saturated,
+    step_row,
+)
 
 PENDULUM = """
 <mujoco>
@@ -230,6 +237,7 @@ def _rows_until(stepper, control, states, sensordata, first, stop_at):
     return states.shape[0]
 
 
+@pytest.mark.skipif(not CAN_STEP_COMPILED, reason="MuJoCo's library not found for numba")
 def test_compiled_rows_are_mujoco_rollouts_rows_bit_for_bit():
     # a joint limit that the servo drives into: a constraint, so that the solver's warm
     # start (dropped at the second stage) changes the rows

@@ -244,8 +244,11 @@ class LeggedPhysicsConfig:
     compiled_checks: bool = choice(
         True, "each step is stepped and judged row by row in one compiled loop that holds no "
         "GIL (TransitionSimulator.simulate): the same rows and verdicts as the checks in "
-        "Python every check_every_steps (tested), with no row simulated past the verdict and "
-        "no rollout call or Python check per chunk; False: those checks (the arm's way)")
+        "Python every check_every_steps (tested on random steps), with no row simulated past "
+        "the verdict and no rollout call or Python check per chunk; False: those checks (the "
+        "arm's way). Where the Python checks' verdict hung on their schedule (a tumble and a "
+        "physics failure within one check, or a warning that does not reset the state at a "
+        "chunk's last row), the compiled one is that of a check every row")
     ahead_tumble_margin_m: float = choice(
         0.01, "the guess: a step whose support margin (search.support_margins) is below "
         "this tumbles, else it stands still: right for 95.6 % of the 3912 steps the first "
@@ -286,7 +289,8 @@ ADDED_LATER: Mapping[str, object] = MappingProxyType({
 })
 
 #: the physics section's fields that change how fast a result comes, never the result (each
-#: tested: a step's batch and threads, the check interval, the steps simulated ahead)
+#: tested: a step's batch and threads, the check interval, the steps simulated ahead), but
+#: for the verdicts that hung on the Python checks' schedule (``compiled_checks``)
 SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "first_check_steps",
                       "arrival_check_after_steps", "arrival_check_every_steps", "simulate_ahead",
                       "look_ahead", "ahead_tumble_margin_m", "batch_limit", "compiled_checks")

@@ -41,6 +41,7 @@ from qdsega.sim.rollout import (
     CAN_STEP_COMPILED,
     BatchRollout,
     Progress,
+    RowStepper,
     arrival_scan,
     healthy_rows,
     restart_stage,
@@ -362,13 +363,13 @@ class TransitionSimulator:
         if cfg.compiled_checks and CAN_STEP_COMPILED:
             persist, cos_tilt, touch_z = self._rule(rule)
 
-            def run(stepper, i: int) -> tuple[int, Transition]:
+            def run(stepper: RowStepper, i: int) -> tuple[int, Transition]:
                 # on the worker thread: its Python runs while the other steps MuJoCo
                 control = self.control(before[i], after[i], int(total[i]), plans[i])
                 held_up = self.held_up(control)
                 states = np.empty((int(total[i]), self.batch.nstate))
                 sensordata = np.empty((int(total[i]), self.model.nsensordata))
-                k, arrived, unhealthy, fall, kind, _ = _run_step(
+                k, arrived, unhealthy, fall, kind = _run_step(
                     stepper, control, states, sensordata, int(first[i]), t_start[i], self.dt,
                     ramp_end[i] - 1e-9, self.qpos_col, self.joint_targets(after[i]),
                     tolerance, self.qvel_col, cfg.velocity_tolerance, self.root_col,
@@ -450,6 +451,7 @@ class TransitionSimulator:
             fall_kind=kind if tumbled else 0,
             states=st[:end + 1].copy() if keep_states else None)
 
+
 @njit(nogil=True, cache=True)
 def _run_step(stepper, control, states, sensordata, first, t_start, dt, t_ready, qpos_col,
               goal, tolerance, qvel_col, velocity_tolerance, body_col, body_speed_tolerance,
@@ -459,8 +461,8 @@ def _run_step(stepper, control, states, sensordata, first, t_start, dt, t_ready,
     each physics step the arrival rule (``arrival_scan``) and, with ``stop_at_tumble``, the
     support rule (``support_scan``) judge the new row, as ``simulate``'s checks in Python
     judge each chunk's rows; a step ends at the row that arrives, falls or fails, or at its
-    timeout (``states``' rows). Returns ``(rows, arrived, unhealthy, fall, kind, outside)``
-    (-1: none), what the checks in Python leave in ``Progress`` and ``simulate``'s arrays."""
+    timeout (``states``' rows). Returns ``(rows, arrived, unhealthy, fall, kind)`` (-1:
+    none), what the checks in Python leave in ``Progress`` and ``simulate``'s arrays."""
     arrived, unhealthy, fall, kind, outside = -1, -1, -1, 0, 0
     t_origin = 0.0
     for k in range(states.shape[0]):
@@ -478,5 +480,5 @@ def _run_step(stepper, control, states, sensordata, first, t_start, dt, t_ready,
                                                force_adr, pos_adr, com_adr, torso_adr, up_adr,
                                                f_min, touch_z, margin, persist, cos_tilt)
         if arrived >= 0 or unhealthy >= 0 or fall >= 0:
-            return k + 1, arrived, unhealthy, fall, kind, outside
-    return states.shape[0], arrived, unhealthy, fall, kind, outside
+            return k + 1, arrived, unhealthy, fall, kind
+    return states.shape[0], arrived, unhealthy, fall, kind

@@ -16,7 +16,7 @@ import pytest
 from qdsega.layered import LowerAgentReason
 from qdsega.sim.cache import transition_key
 from qdsega.sim.models import model_dir
-from qdsega.sim.rollout import STATE_SPEC
+from qdsega.sim.rollout import CAN_STEP_COMPILED, STATE_SPEC
 from qdsega.tasks.legged.config import N_LEGS, LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.physics import GUESS_STANDS, GUESS_TUMBLES, LeggedPhysics
 from qdsega.tasks.legged.presets import PRESETS
@@ -504,6 +504,7 @@ def test_step_result_does_not_depend_on_its_batch(intact: LeggedPhysics) -> None
         assert alone.reason == together[i].reason and alone.tumbled == together[i].tumbled
 
 
+@pytest.mark.skipif(not CAN_STEP_COMPILED, reason="MuJoCo's library not found for numba")
 def test_steps_expected_to_stand_go_first_longest_ramps_first_and_change_nothing(
         intact: LeggedPhysics, monkeypatch) -> None:
     # the threads take a batch's steps longest first (expect_fall: the guesses' hint), so
@@ -581,6 +582,7 @@ def test_the_check_schedule_changes_no_step_and_saves_rows(intact: LeggedPhysics
     assert sims[0].batch.mj_steps - settling < 0.97 * sims[1].batch.mj_steps
 
 
+@pytest.mark.skipif(not CAN_STEP_COMPILED, reason="MuJoCo's library not found for numba")
 def test_steps_judged_row_by_row_in_the_compiled_loop_are_the_python_checks_steps(
         intact: LeggedPhysics) -> None:
     # compiled_checks (the default) judges every row in one loop without the GIL; the checks
@@ -605,6 +607,7 @@ def test_steps_judged_row_by_row_in_the_compiled_loop_are_the_python_checks_step
         assert 0 < sum(x.tumbled for x in a) < len(a)  # both kinds of verdict
     compiled, python = (sim.batch.mj_steps - r for sim, r in zip(sims, rows, strict=True))
     assert compiled < python
+    assert sims[0].batch.failures == sims[1].batch.failures
 
 
 def test_step_kernel_composes_body_frame_steps_and_pays_reward_17() -> None:
