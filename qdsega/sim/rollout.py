@@ -19,116 +19,31 @@ written once:
   are the only witness.
 * ``BatchRollout.verdict``: REACHED at the first arrived row; else DIVERGED if the physics
   failed; else SATURATED if a servo sits at its force limit at the timeout, else TIMEOUT.
-* ``BatchRollout.compiled`` and ``step_row``: the same transitions with the robot's verdict
-  checked after every physics step inside one compiled loop that holds no GIL (the robot
-  writes the loop around ``step_row``): the rows of one uninterrupted ``mujoco.rollout``
+* ``BatchRollout.compiled``: the same transitions with the robot's verdict checked after
+  every physics step inside one compiled loop that holds no GIL (the robot writes the loop
+  around ``qdsega.sim.stepper.step_row``): the rows of one uninterrupted ``mujoco.rollout``
   bit for bit, without a rollout call and a Python check per chunk, and not one row past
   the verdict.
 """
 
 from __future__ import annotations
 
-import glob
 import operator
-import os
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, NamedTuple
+from typing import Any
 
-import llvmlite.binding
 import mujoco
 import numpy as np
 from mujoco import rollout
-from numba import njit, types
+from numba import njit
 
 from qdsega.layered import LowerAgentReason
+from qdsega.sim.stepper import CAN_STEP_COMPILED, RowStepper
 
 #: the state every rollout starts from and returns (time first, then qpos, qvel, ...)
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
-
-
-def _mujoco_library() -> str | None:
-    """MuJoCo's own library, the one beside (and called by) the Python bindings: the
-    bindings' version first, then any."""
-    folder = os.path.dirname(mujoco.__file__)
-    version = mujoco.__version__
-    for pattern in (f"libmujoco.so.{version}", f"libmujoco.{version}.dylib", "libmujoco.so*",
-                    "libmujoco*.dylib", "mujoco.dll"):
-        found = sorted(glob.glob(os.path.join(folder, pattern)))
-        if found:
-            return found[0]
-    return None
-
-
-def _load_mujoco_library() -> bool:
-    """Make MuJoCo's library known to numba by symbol name (so that compiled loops that call
-    it can be cached); False where it cannot be found or loaded."""
-    library = _mujoco_library()
-    if library is None:
-        return False
-    try:
-        llvmlite.binding.load_library_permanently(library)
-    except RuntimeError:
-        return False
-    return True
-
-
-#: whether compiled loops can step MuJoCo (``step_row``; else a robot checks in Python).
-#: ``mjModel*`` and ``mjData*`` are passed as addresses (``MjModel._address``), which the
-#: x86-64 and AArch64 calling conventions pass like any 64-bit integer. A MuJoCo error
-#: inside such a loop reaches MuJoCo's own handler (which ends the process), not
-#: ``mujoco.FatalError`` as in ``mujoco.rollout``
-CAN_STEP_COMPILED = _load_mujoco_library()
-_mj_step = types.ExternalFunction("mj_step", types.void(types.uintp, types.uintp))
-_mj_getState = types.ExternalFunction(
-    "mj_getState", types.void(types.uintp, types.uintp, types.uintp, types.intc))
-
-
-class RowStepper(NamedTuple):
-    """One worker's ``MjData`` as a compiled loop steps it (``step_row``): the model's and
-    the data's addresses and views of the data's arrays that the loop reads or writes."""
-
-    model: int  # mjModel*
-    data: int  # mjData*
-    ctrl: np.ndarray  # (nu,) data.ctrl
-    sensordata: np.ndarray  # (nsensordata,)
-    warmstart: np.ndarray  # (nv,) data.qacc_warmstart
-    warnings: np.ndarray  # (mjNWARNING,) data.warning.number
-    spec: int  # the bits of STATE_SPEC, read at run time (not frozen into numba's cache)
-
-
-@njit(nogil=True, cache=True)
-def step_row(stepper, control_row, state_row, sensor_row):
-    """One row of a transition as ``mujoco.rollout`` makes it: the setpoints
-    ``control_row`` ``(nu,)``, ``mj_step``, the new FULLPHYSICS state into ``state_row`` and
-    the sensors into ``sensor_row``. As in ``mujoco.rollout``, once MuJoCo has warned (a bad
-    acceleration resets the state) the row is the current state again, unstepped, which
-    ``arrival_scan`` sees as unhealthy (time does not go forward); returns False then.
-    ``mujoco.rollout`` clears the warnings at each call, a loop of this at the start of a
-    transition and at its second stage (``restart_stage``) only: a warning that does not
-    reset the state (a full contact buffer) ends the transition here wherever it comes.
-
-    ``state_row`` must be a C-contiguous float64 row of ``mj_stateSize(model, STATE_SPEC)``
-    (MuJoCo writes it through its address), ``sensor_row`` ``(nsensordata,)``."""
-    for w in stepper.warnings:
-        if w != 0:
-            _mj_getState(stepper.model, stepper.data, state_row.ctypes.data, stepper.spec)
-            sensor_row[:] = stepper.sensordata
-            return False
-    stepper.ctrl[:] = control_row
-    _mj_step(stepper.model, stepper.data)
-    _mj_getState(stepper.model, stepper.data, state_row.ctypes.data, stepper.spec)
-    sensor_row[:] = stepper.sensordata
-    return True
-
-
-@njit(nogil=True, cache=True)
-def restart_stage(stepper):
-    """The second stage of a transition (``BatchRollout.staged``): on from the last state
-    without the solver's warm start, the warnings cleared, as a new rollout call starts."""
-    stepper.warmstart[:] = 0.0
-    stepper.warnings[:] = 0
 
 
 def healthy_rows(states: np.ndarray, t_start: float | None = None) -> np.ndarray:
@@ -221,12 +136,19 @@ class Progress:
 
     def rows(self, i: int, k: int) -> tuple[np.ndarray, np.ndarray]:
         """``(arrived (k,), healthy (k,))`` per row, for ``BatchRollout.verdict``."""
-        arrived, healthy = np.zeros(k, dtype=bool), np.ones(k, dtype=bool)
-        if self.arrived[i] >= 0:
-            arrived[self.arrived[i]] = True
-        if self.unhealthy[i] >= 0:
-            healthy[self.unhealthy[i]:] = False
-        return arrived, healthy
+        return verdict_rows(k, int(self.arrived[i]), int(self.unhealthy[i]))
+
+
+def verdict_rows(k: int, arrived: int, unhealthy: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(arrived (k,), healthy (k,))`` per row of a transition whose first arrived and
+    first unhealthy rows are ``arrived`` and ``unhealthy`` (-1: none), for
+    ``BatchRollout.verdict``."""
+    reached, healthy = np.zeros(k, dtype=bool), np.ones(k, dtype=bool)
+    if arrived >= 0:
+        reached[arrived] = True
+    if unhealthy >= 0:
+        healthy[unhealthy:] = False
+    return reached, healthy
 
 
 class BatchRollout:

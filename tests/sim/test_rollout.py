@@ -10,14 +10,8 @@ from mujoco import rollout
 from numba import njit
 
 from qdsega.layered import LowerAgentReason
-from qdsega.sim.rollout import (
-    CAN_STEP_COMPILED,
-    BatchRollout,
-    healthy_rows,
-    restart_stage,
-    saturated,
-    step_row,
-)
+from qdsega.sim.rollout import BatchRollout, healthy_rows, saturated
+from qdsega.sim.stepper import CAN_STEP_COMPILED, restart_stage, step_row
 
 PENDULUM = """
 <mujoco>

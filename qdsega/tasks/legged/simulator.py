@@ -38,16 +38,14 @@ from numba import njit
 from qdsega.layered import LowerAgentReason
 from qdsega.sim.models import load_mjcf
 from qdsega.sim.rollout import (
-    CAN_STEP_COMPILED,
     BatchRollout,
     Progress,
-    RowStepper,
     arrival_scan,
     healthy_rows,
-    restart_stage,
     saturated,
-    step_row,
+    verdict_rows,
 )
+from qdsega.sim.stepper import CAN_STEP_COMPILED, RowStepper, restart_stage, step_row
 from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.ramps import KeptRamps, fill_setpoints
 from qdsega.tasks.legged.support import support_scan
@@ -431,11 +429,7 @@ class TransitionSimulator:
         the checks found in them: the first arrived and unhealthy row, the support rule's
         fall and the rule that saw it (-1: none), ``t_start`` the start state's time."""
         cfg = self.config
-        reached, healthy = np.zeros(len(st), dtype=bool), np.ones(len(st), dtype=bool)
-        if arrived >= 0:
-            reached[arrived] = True
-        if unhealthy >= 0:
-            healthy[unhealthy:] = False
+        reached, healthy = verdict_rows(len(st), arrived, unhealthy)
         end, reason = self.batch.verdict(
             reached, healthy, lambda row: saturated(sd[row], self.torque_adr, self.torque_limit,
                                                     cfg.saturation_fraction))

@@ -16,7 +16,8 @@ import pytest
 from qdsega.layered import LowerAgentReason
 from qdsega.sim.cache import transition_key
 from qdsega.sim.models import model_dir
-from qdsega.sim.rollout import CAN_STEP_COMPILED, STATE_SPEC
+from qdsega.sim.rollout import STATE_SPEC
+from qdsega.sim.stepper import CAN_STEP_COMPILED
 from qdsega.tasks.legged.config import N_LEGS, LeggedConfig, LeggedPhysicsConfig
 from qdsega.tasks.legged.physics import GUESS_STANDS, GUESS_TUMBLES, LeggedPhysics
 from qdsega.tasks.legged.presets import PRESETS
