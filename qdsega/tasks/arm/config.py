@@ -108,7 +108,7 @@ ADDED_LATER: Mapping[str, object] = MappingProxyType({
 #: again exactly):
 #: a run resumes under other values of them (``Run.speed_only``)
 SPEED_ONLY_PHYSICS = ("nthread", "check_every_steps", "prefetch", "keep_only_subset",
-                      "simulate_ahead")
+                      "simulate_ahead", "look_ahead")
 
 
 @dataclass(frozen=True)
@@ -152,6 +152,11 @@ class ArmPhysicsConfig:
         "moves in one batch on the two threads (qlearning.run_trials): the same results "
         "(tested); a run alone otherwise keeps one core of two busy (80 % of its time is "
         "batches of one move)")
+    look_ahead: int = choice(
+        12, "with simulate_ahead, how many of the trials' next stops a copy of the loop finds "
+        "and guesses, all simulated in one batch (qlearning.run_trials): the goal case's "
+        "first 6 generations (selective, seed 0), alternated, took 0.80 of the time at 3 "
+        "against 1, 0.92 at 6 against 3, 0.93 at 12 against 6 (README)")
     servo_profile: Literal["ramp", "tracking"] = choice(
         "ramp", "what the servos are told along a move (qdsega.tasks.arm.servo): 'ramp' = the "
         "stepping motor's angle (they lag <= 3.3 deg and arrive <= 0.17 s late); 'tracking' "
@@ -183,9 +188,9 @@ class ArmPhysicsConfig:
         if self.tolerance_deg <= 0 or self.velocity_tolerance <= 0 or self.settle_timeout_s <= 0:
             raise ValueError("tolerances and the timeout must be > 0")
         if min(self.record_every, self.nthread, self.prefetch, self.check_every_steps,
-               self.feedforward_every_steps) < 1:
-            raise ValueError("record_every, nthread, prefetch, check_every_steps and "
-                             "feedforward_every_steps must be >= 1")
+               self.feedforward_every_steps, self.look_ahead) < 1:
+            raise ValueError("record_every, nthread, prefetch, check_every_steps, "
+                             "feedforward_every_steps and look_ahead must be >= 1")
         if self.timestep_s is not None and not 0.0 < self.timestep_s <= MAX_TIMESTEP_S:
             raise ValueError(f"timestep_s must be in (0, {MAX_TIMESTEP_S}] s or None (the "
                              f"model's), got {self.timestep_s}")

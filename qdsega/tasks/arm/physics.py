@@ -359,6 +359,11 @@ class ArmPhysics:
         return self._evaluate(data, [(s, a), *ahead] + [(s, int(b)) for b in
                                                         extra[: self.config.prefetch - 1]])
 
+    @property
+    def look_ahead(self) -> int:
+        """How many stops ahead the trials guess (``ArmPhysicsConfig.look_ahead``)."""
+        return self.config.look_ahead
+
     def guess(self, data: ArmPhysicsData, s: int, a: int) -> ArmPhysicsData | None:
         """The data with the missing move (s, a) guessed (``qlearning.run_trials``): the
         stepping motors' move of the minimal model, timed as the servos move (the calibrated

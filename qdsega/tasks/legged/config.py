@@ -237,10 +237,11 @@ class LeggedPhysicsConfig:
         "at one stop ahead 33 % less generation time in selective seed 2's first 5 "
         "generations alone, 1.5 % more physics steps (2026-12-22)")
     look_ahead: int = choice(
-        3, "with simulate_ahead, how many of the trials' next stops a copy of the loop finds "
+        6, "with simulate_ahead, how many of the trials' next stops a copy of the loop finds "
         "and guesses, all simulated in one batch (qlearning.run_trials), each thread taking the "
-        "next step when free: straight seed 0's first 6 generations alone took 50.7-51.7 s "
-        "against 54.1 at 1 (2.5 % more steps simulated); 5: 50.7-51.0 s, 4.2 % more")
+        "next step when free: straight seed 0's first 6 generations, alternated, took 0.92 "
+        "of the time at 3 (2.1 % more physics steps; 10: no faster) with the compiled "
+        "checks (README); under the Python checks 3 had beaten 1 and 5")
     compiled_checks: bool = choice(
         True, "each step is stepped and judged row by row in one compiled loop that holds no "
         "GIL (TransitionSimulator.simulate): the same rows and verdicts as the checks in "

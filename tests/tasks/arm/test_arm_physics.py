@@ -243,7 +243,7 @@ def test_moves_at_the_coarser_time_step_stay_within_the_lower_agents_tolerance(t
 def test_physics_config_refuses_bad_values():
     from qdsega.tasks.arm.config import ArmPhysicsConfig
 
-    for field in ("record_every", "nthread", "prefetch", "check_every_steps"):
+    for field in ("record_every", "nthread", "prefetch", "check_every_steps", "look_ahead"):
         with pytest.raises(ValueError, match=field):
             ArmPhysicsConfig(**{field: 0})
 
@@ -276,16 +276,21 @@ def test_shadow_trials_meet_the_same_choices_and_leave_the_run_unchanged(task):
     assert alone.shadow is None and shadowed.shadow.n_trials == 60
 
 
-def test_moves_simulated_ahead_change_nothing_but_the_stops(look_ahead_trials) -> None:
+@pytest.mark.parametrize("look_ahead", [1, 3])
+def test_moves_simulated_ahead_change_nothing_but_the_stops(look_ahead_trials, look_ahead
+                                                            ) -> None:
     # simulate_ahead guesses a missing move with the minimal model's to find the trials' next
-    # stop and simulates that move in the same batch: the same learning, fewer stops
+    # stop (look_ahead: next stops) and simulates those moves in the same batch: the same
+    # learning, fewer stops
     genes = np.random.default_rng(3).integers(0, CFG.gene_symbols, (12, CFG.n_links))
     out = look_ahead_trials(
-        lambda ahead: ArmTask.physics(CFG, ArmPhysicsConfig(simulate_ahead=ahead),
+        lambda ahead: ArmTask.physics(CFG, ArmPhysicsConfig(simulate_ahead=ahead,
+                                                            look_ahead=look_ahead),
                                       evaluation_steps=STEPS),
         genes, n_trials=40, max_steps=6)
     np.testing.assert_array_equal(out[True][0], out[False][0])
     assert out[True][1] == out[False][1]  # every count: they feed the fitness, the GA
     assert out[True][2] == out[False][2]
     assert set(out[False][3]) == {1} and len(out[False][3]) >= 15
-    assert 2 in out[True][3] and len(out[True][3]) < 0.75 * len(out[False][3])
+    assert max(out[True][3]) == 1 + look_ahead
+    assert len(out[True][3]) < (0.75 if look_ahead == 1 else 0.5) * len(out[False][3])
