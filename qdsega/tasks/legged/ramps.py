@@ -1,5 +1,5 @@
 """The legged lower agents' setpoint ramps, kept: every step's servos follow cosine ramps
-(``qdsega.tasks.legged.simulator``), a run asks for a handful of distinct (start, duration)
+(``qdsega.tasks.legged.sequencing``), a run asks for a handful of distinct (start, duration)
 ramps thousands of times, and computing them was a fifth of a step's time (issue 15). So
 each distinct ramp is computed once, as a column of one matrix, and a step's setpoints are
 filled from its columns by one compiled loop, bit for bit what ``cosine_ramp`` gives.

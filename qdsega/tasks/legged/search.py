@@ -3,8 +3,8 @@
 The minimal model's optimal family (``gait.balanced_gaits``) puts each side's working legs
 in three phase groups round robin and lets the longer side's extra legs hold. In physics
 many of those gaits fall (legs 1, 3 broken: all of them): while the body moves, only the
-legs down before and after the step are on the ground (``simulator.plan``), so a side whose
-working legs split 2, 1, 1 over the groups stands on one foot in some step.
+legs down before and after the step are on the ground (``StepSequencer.plan``), so a side
+whose working legs split 2, 1, 1 over the groups stands on one foot in some step.
 
 The search widens the family. Every working leg gets a *role*:
 
@@ -16,8 +16,8 @@ with the same number of cycling legs ``m`` on both sides and the same number of 
 both sides in every step (paper (11), (13): no moment, straight ahead), so that every gait
 of the search attains the minimal model's bound ``2 m u c_u / 3`` (only 1 <-> 2 legs drive
 or resist, (7)-(8)). Groups may be empty: a step in which no leg drives moves the body
-nowhere and is run support first (``simulator.plan``), so a body whose sides cannot stand
-on their drivers in every step can drive in two steps of three and reposition in the
+nowhere and is run support first (``StepSequencer.plan``), so a body whose sides cannot
+stand on their drivers in every step can drive in two steps of three and reposition in the
 third. Because all of them are equal in the minimal model, the candidates are ranked by a
 geometric screen of what physics checks (the support margin of the centre of mass in the
 feet that are down while the body moves, ``support_margins``), and the best ``n_physics``

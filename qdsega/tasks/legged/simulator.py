@@ -1,23 +1,12 @@
-"""The 12-legged robot's lower agents in MuJoCo: servo targets, step sequencing, verdicts.
+"""The 12-legged robot's lower agents in MuJoCo: their setpoints run, and their verdicts.
 
-Each leg has a swing and a lift servo (``models/legged12``); a leg state maps to a
-(swing, lift) target (``targets``). A step from leg states ``i`` to ``j`` is sequenced in
-up to three phases, each with cosine setpoint ramps:
-
-    lift   legs that go from down (1, 2) to up (3, 4) raise their feet,
-    swing  legs whose swing changes turn (a down leg pushes on the ground: 1 -> 2 drives),
-    lower  legs that go from up to down put their feet on the ground.
-
-Lifting before swinging and lowering after it is what keeps a returning foot from
-dragging on the ground (a 2 -> 3 leg swings in the air); a phase that no leg needs is
-skipped. A step in which no planted leg swings (nothing drives, the body stays) is run
-*support first* instead (``plan``, ``LeggedPhysicsConfig.still_step_order``): feet in the
-air swing and land before others lift. After the ramps the step has *arrived* when every
-working joint is within ``tolerance_deg`` of its target and turns slower than
-``velocity_tolerance`` and the torso is at rest (``body_speed_tolerance``). The
-simulation of each step until its verdict is known (arrived, fallen, failed) and the
-verdicts otherwise (``SATURATED``, ``TIMEOUT``, ``DIVERGED``) are the shared layer's
-(``qdsega.sim.rollout``); tumbling is ``qdsega.tasks.legged.support``.
+A step's setpoints are ``qdsega.tasks.legged.sequencing``'s (the lift, swing and lower
+phases). After the ramps the step has *arrived* when every working joint is within
+``tolerance_deg`` of its target and turns slower than ``velocity_tolerance`` and the torso
+is at rest (``body_speed_tolerance``). The simulation of each step until its verdict is
+known (arrived, fallen, failed) and the verdicts otherwise (``SATURATED``, ``TIMEOUT``,
+``DIVERGED``) are the shared layer's (``qdsega.sim.rollout``); tumbling is
+``qdsega.tasks.legged.support``.
 
 Broken legs (PyMJCF, ``scene``): their servos and joints are removed, the leg is folded
 up (lift ``broken_fold_deg``) and its foot collides with nothing, so it neither moves nor
@@ -27,9 +16,8 @@ carries load, as in the minimal model.
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import Literal
 
 import mujoco
 import numpy as np
@@ -47,7 +35,7 @@ from qdsega.sim.rollout import (
 )
 from qdsega.sim.stepper import CAN_STEP_COMPILED, RowStepper, restart_stage, step_row
 from qdsega.tasks.legged.config import LeggedConfig, LeggedPhysicsConfig
-from qdsega.tasks.legged.ramps import KeptRamps, fill_setpoints
+from qdsega.tasks.legged.sequencing import StepSequencer
 from qdsega.tasks.legged.support import support_scan
 
 BROKEN_RGBA = (0.85, 0.15, 0.15, 1.0)
@@ -72,14 +60,6 @@ def scene(broken_legs: tuple[int, ...], physics: LeggedPhysicsConfig):
     return root
 
 
-def swing_angle(model: mujoco.MjModel, config: LeggedConfig) -> float:
-    """Swing [rad] that puts a foot ``config.swing`` ahead of its hip (from the thigh length)."""
-    thigh = float(np.linalg.norm(model.geom("foot1").pos[:2]))
-    if config.swing >= thigh:
-        raise ValueError(f"swing {config.swing} m does not fit a {thigh} m thigh")
-    return math.asin(config.swing / thigh)
-
-
 def torso_pose(state: np.ndarray, qpos_adr: int) -> tuple[float, float, float]:
     """(x, y, yaw) of the torso from a FULLPHYSICS state row (yaw of its forward axis)."""
     q = state[1 + qpos_adr:1 + qpos_adr + 7]
@@ -99,16 +79,6 @@ def body_delta(start: tuple[float, float, float], end: tuple[float, float, float
     return c * dxw + s * dyw, -s * dxw + c * dyw, turn
 
 
-class StepPlan(NamedTuple):
-    """Ramp start times [s] of one step's working legs (``TransitionSimulator.plan``)."""
-
-    swing_start: np.ndarray  # (n_working,)
-    lift_start: np.ndarray  # (n_working,) the lift or lower ramp
-    lift_time: np.ndarray  # (n_working,) its duration
-    end: float  # the end of the last ramp
-    support_first: bool  # no planted leg swings: feet land before others lift
-
-
 @dataclass
 class Transition:
     """One simulated step: the lower agents' answer, a tumble, and where the robot ended."""
@@ -122,27 +92,18 @@ class Transition:
     states: np.ndarray | None = None  # the trajectory, when asked for (video, tests)
 
 
-class TransitionSimulator:
-    """Steps of the legged robot in MuJoCo, many at a time (``BatchRollout``)."""
+class TransitionSimulator(StepSequencer):
+    """Steps of the legged robot in MuJoCo, many at a time (``BatchRollout``): the lower
+    agents' setpoints (``StepSequencer``) run and judged."""
 
     def __init__(self, model: mujoco.MjModel, legged: LeggedConfig,
                  config: LeggedPhysicsConfig, broken: np.ndarray) -> None:
-        self.model = model
-        self.config = config
+        super().__init__(model, legged, config, broken)
         self.batch = BatchRollout(model, nthread=config.nthread,
                                   chunk_steps=config.check_every_steps)
-        self.dt = self.batch.dt
-        self.working = np.flatnonzero(~np.asarray(broken, dtype=bool))
-        self.swing = swing_angle(model, legged)
-        self.lift = math.radians(config.lift_deg)
-        # targets of leg states 1-4 (index 0 unused): forward in 1 and 3, up in 3 and 4
-        self._swing_of_state = np.array([np.nan, self.swing, -self.swing, self.swing,
-                                         -self.swing])
-        self._lift_of_state = np.array([np.nan, 0.0, 0.0, self.lift, self.lift])
-        # named access, once: actuators, joints and sensors of the working legs
+        # named access, once: joints and sensors of the working legs, in the order of
+        # ``joint_targets``
         legs = [leg + 1 for leg in self.working]
-        self.ctrl_swing = np.array([model.actuator(f"swing{leg}").id for leg in legs])
-        self.ctrl_lift = np.array([model.actuator(f"lift{leg}").id for leg in legs])
         jnt = [model.joint(f"{kind}{leg}").id for leg in legs for kind in ("swing", "lift")]
         self.joint_qpos = np.array([model.jnt_qposadr[j] for j in jnt])
         self.joint_qvel = np.array([model.jnt_dofadr[j] for j in jnt])
@@ -167,85 +128,10 @@ class TransitionSimulator:
         self.touch_z = radius + config.touch_clearance_m
         cached = config.cached_touch_clearance_m
         self.cached_touch_z = self.touch_z if cached is None else radius + cached
-        self._ramps = KeptRamps(self.dt)
-        self._ramps_lock = threading.Lock()
-        self._swing_time = np.full(len(self.working), config.swing_time_s)
         self.torque_limit = np.array([model.actuator_forcerange[model.actuator(
             f"{kind}{leg}").id, 1] for leg in legs for kind in ("swing", "lift")])
 
-    # -- leg states -> servo targets --------------------------------------------------
-    def targets(self, leg_states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(swing, lift) targets [rad] of the working legs for leg states 1-4 ``(..., 12)``."""
-        st = np.asarray(leg_states)[..., self.working]
-        return self._swing_of_state[st], self._lift_of_state[st]
-
-    def joint_targets(self, leg_states: np.ndarray) -> np.ndarray:
-        """Targets in the order of ``joint_qpos`` (swing, lift per working leg)."""
-        swing, lift = self.targets(leg_states)
-        return np.stack([swing, lift], axis=-1).reshape(*swing.shape[:-1], -1)
-
-    def plan(self, before: np.ndarray, after: np.ndarray) -> StepPlan:
-        """When each working leg's swing and lift ramps start in the step before -> after.
-
-        A step in which a planted leg swings (a drive, 1 <-> 2) is *lift first*: lift,
-        swing, lower, so that while the body moves only the legs down before and after are
-        on the ground (a planted leg that does not drive resists, paper (8)). A step in
-        which no planted leg swings moves the body nowhere, so it is *support first*: the
-        legs in the air swing and land, then the legs that go up lift, and a leg that
-        lifts and changes swing swings last; the feet down are always the stance before or
-        the stance after the step (the minimal model's support rule). Without it a side of
-        four working legs in three phase groups has no foot down in a step where it does
-        not drive, and no gait of a body with legs 1 and 3 broken stands (issue 12).
-        """
-        cfg = self.config
-        s0, l0 = self.targets(before)
-        s1, l1 = self.targets(after)
-        up0, up1, turns = l0 > 0, l1 > 0, s1 != s0
-        lifting, lowering = ~up0 & up1, up0 & ~up1
-        if np.any(~up0 & ~up1 & turns) or cfg.still_step_order == "lift_first":
-            t_swing = cfg.lift_time_s if lifting.any() else 0.0
-            t_lower = t_swing + (cfg.swing_time_s if turns.any() else 0.0)
-            end = t_lower + (cfg.lower_time_s if lowering.any() else 0.0)
-            swing_start = np.full(s0.size, t_swing)
-            lift_start = np.where(lifting, 0.0, t_lower)
-            return StepPlan(swing_start, lift_start, np.where(
-                lifting, cfg.lift_time_s, cfg.lower_time_s), end, support_first=False)
-        air_swing, late_swing = up0 & turns, ~up0 & up1 & turns
-        t_lower = cfg.swing_time_s if air_swing.any() else 0.0
-        t_lift = t_lower + (cfg.lower_time_s if lowering.any() else 0.0)
-        t_late = t_lift + (cfg.lift_time_s if lifting.any() else 0.0)
-        end = t_late + (cfg.swing_time_s if late_swing.any() else 0.0)
-        swing_start = np.where(late_swing, t_late, 0.0)
-        lift_start = np.where(lowering, t_lower, t_lift)
-        return StepPlan(swing_start, lift_start, np.where(
-            lowering, cfg.lower_time_s, cfg.lift_time_s), end, support_first=True)
-
-    def control(self, before: np.ndarray, after: np.ndarray, n_steps: int,
-                plan: StepPlan | None = None, *, out: np.ndarray | None = None) -> np.ndarray:
-        """``(n_steps, nu)`` setpoints of the step before -> after (``plan``, made here if
-        not given): ``cosine_ramp`` of each working leg's swing and lift, bit for bit.
-        Written into ``out`` ``(n_steps, nu)`` if given, which must hold zeros where no
-        working leg's servo is (a broken leg's)."""
-        s0, l0 = self.targets(before)
-        s1, l1 = self.targets(after)
-        plan = self.plan(before, after) if plan is None else plan
-        if out is not None and out.shape != (n_steps, self.model.nu):
-            raise ValueError(f"out must be ({n_steps}, {self.model.nu}), got {out.shape}")
-        ctrl = np.zeros((n_steps, self.model.nu)) if out is None else out
-        with self._ramps_lock:  # the kept ramps grow; steps are made on the worker threads
-            swing = self._ramps.columns(plan.swing_start, self._swing_time, n_steps)
-            lift = self._ramps.columns(plan.lift_start, plan.lift_time, n_steps)
-            ramps = self._ramps.matrix
-        fill_setpoints(ramps, swing, lift, s0, s1, l0, l1, self.ctrl_swing, self.ctrl_lift,
-                       ctrl)
-        return ctrl
-
     # -- physics ------------------------------------------------------------------------
-    def held_up(self, control: np.ndarray) -> np.ndarray:
-        """``(n_steps, n_working)``: whether each working foot is held up at each row of
-        ``control`` ``(n_steps, nu)``: its lift setpoint past half the lift."""
-        return np.ascontiguousarray(control[:, self.ctrl_lift] > 0.5 * self.lift)
-
     def tumble_step(self, sensordata: np.ndarray, held_up: np.ndarray,
                     rule: Rule = "cached") -> int:
         """First row of ``sensordata`` at which the robot tumbles, or -1 (``support_check``)."""
