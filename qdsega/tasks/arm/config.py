@@ -155,7 +155,7 @@ class ArmPhysicsConfig:
     look_ahead: int = choice(
         12, "with simulate_ahead, how many of the trials' next stops a copy of the loop finds "
         "and guesses, all simulated in one batch (qlearning.run_trials): the goal case's "
-        "first 6 generations (selective, seed 0), alternated, took 0.80 of the time at 3 "
+        "first 6 generations (selective, seed 0), alternated, took 0.74 of the time at 3 "
         "against 1, 0.92 at 6 against 3, 0.93 at 12 against 6 (README)")
     servo_profile: Literal["ramp", "tracking"] = choice(
         "ramp", "what the servos are told along a move (qdsega.tasks.arm.servo): 'ramp' = the "

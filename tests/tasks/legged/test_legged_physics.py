@@ -1168,7 +1168,7 @@ def test_steps_simulated_ahead_change_nothing_but_the_stops(look_ahead_trials) -
     assert out[True][1] == out[False][1]  # every count: they feed the fitness, the GA
     assert out[True][2] == out[False][2]
     assert set(out[False][3]) == {1} and len(out[False][3]) >= 20
-    assert len(out[True][3]) < 0.65 * len(out[False][3])  # measured: 36 of 240 (at 3: 122)
+    assert len(out[True][3]) < 0.65 * len(out[False][3])  # measured: 36 of 240 (3: 62, 1: 122)
     assert max(out[True][3]) == 1 + LeggedPhysicsConfig().look_ahead  # stops guessed on
 
 
