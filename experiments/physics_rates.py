@@ -109,7 +109,8 @@ def bench_arm_physics_rates(n_moves: int = 256, frames: int = 120) -> dict:
 
     from qdsega.sim.render import OffscreenRenderer
     from qdsega.tasks.arm.config import ArmConfig
-    from qdsega.tasks.arm.physics import ArmPhysics, ramp
+    from qdsega.tasks.arm.physics import ArmPhysics
+    from qdsega.tasks.arm.servo import ramp
     from qdsega.tasks.arm.task import gene_angles
 
     arm = ArmConfig()

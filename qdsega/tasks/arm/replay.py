@@ -5,7 +5,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from qdsega.tasks.arm.physics import ARM_Z, ArmPhysics, ArmPhysicsData, follow
+from qdsega.tasks.arm.physics import ArmPhysics, ArmPhysicsData, follow
+from qdsega.tasks.arm.simulator import ARM_Z
 
 
 def episode_frames(physics: ArmPhysics, data: ArmPhysicsData, episode, renderer, *,

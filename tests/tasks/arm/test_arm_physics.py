@@ -11,14 +11,9 @@ from qdsega.layered import LowerAgentReason, Outcome
 from qdsega.sim.models import compile_mjcf, model_dir
 from qdsega.tasks.arm.config import PRESETS, ArmConfig, ArmPhysicsConfig
 from qdsega.tasks.arm.contact import joint_positions, obstacle_clearance
-from qdsega.tasks.arm.physics import (
-    ArmMoves,
-    TransitionSimulator,
-    follow,
-    ramp,
-    read_environment,
-    scene,
-)
+from qdsega.tasks.arm.physics import ArmMoves, follow
+from qdsega.tasks.arm.servo import ramp
+from qdsega.tasks.arm.simulator import TransitionSimulator, read_environment, scene
 from qdsega.tasks.arm.task import ArmTask
 
 CFG = ArmConfig()

@@ -8,8 +8,8 @@ import pytest
 from qdsega.layered import LowerAgentReason
 from qdsega.sim.models import compile_mjcf
 from qdsega.tasks.arm.config import ArmConfig, ArmPhysicsConfig
-from qdsega.tasks.arm.physics import TransitionSimulator, scene
 from qdsega.tasks.arm.servo import ramp, smooth_ramp, tracking_moves, tracking_table
+from qdsega.tasks.arm.simulator import TransitionSimulator, scene
 from qdsega.tasks.arm.task import gene_angles
 
 CFG = ArmConfig()
